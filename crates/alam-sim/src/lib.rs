@@ -1,0 +1,14 @@
+//! rapier3d worlds of the Go1: explicit PD control, contacts, the state read-out rewards and
+//! observations share, domain randomisation and batches of envs stepped in parallel.
+//!
+//! Physics knows no rewards: tasks read [`RobotState`] and set PD targets.
+
+mod batch;
+mod config;
+mod state;
+mod world;
+
+pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env, step_env};
+pub use config::{NOMINAL_FRICTION, RandomizationConfig, ResetConfig, SimConfig};
+pub use state::{BodyContacts, RobotState};
+pub use world::{CONTACT_FORCE_THRESHOLD, DomainParams, Go1World, NUM_BODIES};
