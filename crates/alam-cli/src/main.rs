@@ -1,1 +1,58 @@
-fn main() {}
+//! `alam`: the command-line tool. Thin: parsing, files and printing; the work is in the libraries.
+
+mod bench;
+mod play;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+
+/// alam: train a Go1 to pedipulate, on a CPU.
+#[derive(Parser, Debug)]
+#[command(name = "alam", version, about)]
+struct Cli {
+    /// Robot URDF to use instead of the embedded Go1 (assets/go1.urdf).
+    #[arg(long, global = true, value_name = "PATH")]
+    urdf: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Speed benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: bench::BenchCommand,
+    },
+    /// Roll out a policy and summarise what the robot did.
+    Play(play::PlayArgs),
+}
+
+/// Loads the robot model from `--urdf` or the embedded Go1.
+fn load_model(urdf: Option<&PathBuf>) -> anyhow::Result<alam_robot::RobotModel> {
+    match urdf {
+        None => Ok(alam_robot::RobotModel::go1()),
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("--urdf {}", path.display()))?;
+            alam_robot::RobotModel::from_urdf_str(&text).with_context(|| format!("--urdf {}", path.display()))
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = load_model(cli.urdf.as_ref()).and_then(|model| match cli.command {
+        Command::Bench { what } => bench::run(what, model),
+        Command::Play(args) => play::run(args, model),
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

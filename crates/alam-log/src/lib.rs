@@ -1,1 +1,222 @@
+//! MCAP logs that Foxglove opens directly: robot links as 3-D primitives in per-link frames
+//! (`foxglove.SceneUpdate` + `foxglove.FrameTransforms`), and JSON channels with a jsonschema.
+//!
+//! Files are written to `<path>.partial` and renamed into place by [`McapLog::finish`], so an
+//! interrupted run never leaves a truncated log under the final name.
 
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use alam_robot::{RobotModel, Shape};
+use foxglove::messages::{
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose, Quaternion,
+    SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
+};
+use foxglove::{Channel, Context, McapWriter, McapWriterHandle, RawChannel, Schema};
+use nalgebra::Isometry3;
+
+/// Errors writing a log.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// The file could not be created, written or renamed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("{path}: MCAP writer: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: foxglove::FoxgloveError,
+    },
+}
+
+/// Topic of the robot link geometry.
+pub const TOPIC_SCENE: &str = "/robot/scene";
+/// Topic of the per-step link frames.
+pub const TOPIC_TF: &str = "/tf";
+
+/// An open MCAP log.
+pub struct McapLog {
+    ctx: Arc<Context>,
+    handle: McapWriterHandle<BufWriter<File>>,
+    tf: Channel<FrameTransforms>,
+    scene: Channel<SceneUpdate>,
+    json: BTreeMap<String, Arc<RawChannel>>,
+    partial: PathBuf,
+    path: PathBuf,
+}
+
+fn ns(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
+fn stamp(t: f64) -> Timestamp {
+    let n = ns(t);
+    Timestamp::new((n / 1_000_000_000) as u32, (n % 1_000_000_000) as u32)
+}
+
+fn pose(iso: &Isometry3<f32>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation;
+    Pose {
+        position: Some(Vector3 { x: t.x as f64, y: t.y as f64, z: t.z as f64 }),
+        orientation: Some(Quaternion { x: q.i as f64, y: q.j as f64, z: q.k as f64, w: q.w as f64 }),
+    }
+}
+
+/// Frame name of link `link` of env `env` in the logs.
+pub fn link_frame(env: usize, link: &str) -> String {
+    format!("env{env}/{link}")
+}
+
+/// Names of the bodies in `Go1World::body_poses` order: trunk, then hip, thigh, calf per leg.
+pub fn body_names(model: &RobotModel) -> Vec<String> {
+    std::iter::once(model.trunk.name.clone())
+        .chain(model.legs.iter().flat_map(|l| l.bodies.iter().map(|b| b.name.clone())))
+        .collect()
+}
+
+impl McapLog {
+    /// Creates `path` (written as `path.partial` until [`Self::finish`]).
+    pub fn create(path: &Path) -> Result<Self, LogError> {
+        let mut partial = path.as_os_str().to_owned();
+        partial.push(".partial");
+        let partial = PathBuf::from(partial);
+        let _ = std::fs::remove_file(&partial);
+        let ctx = Context::new();
+        let handle = McapWriter::new()
+            .context(&ctx)
+            .create_new_buffered_file(&partial)
+            .map_err(|source| LogError::Mcap { path: partial.clone(), source })?;
+        let tf = ctx.channel_builder(TOPIC_TF).build::<FrameTransforms>();
+        let scene = ctx.channel_builder(TOPIC_SCENE).build::<SceneUpdate>();
+        Ok(Self { ctx, handle, tf, scene, json: BTreeMap::new(), partial, path: path.to_path_buf() })
+    }
+
+    /// Logs the robot's collision geometry for envs `0..num_envs`, each link in its own frame.
+    pub fn log_robot(&self, model: &RobotModel, num_envs: usize, t: f64) {
+        let bodies = std::iter::once(&model.trunk).chain(model.legs.iter().flat_map(|l| l.bodies.iter()));
+        let mut entities = Vec::new();
+        for env in 0..num_envs {
+            for body in bodies.clone() {
+                let mut e = SceneEntity {
+                    timestamp: Some(stamp(t)),
+                    frame_id: link_frame(env, &body.name),
+                    id: link_frame(env, &body.name),
+                    frame_locked: true,
+                    ..Default::default()
+                };
+                let color = Some(Color { r: 0.25, g: 0.45, b: 0.85, a: 1.0 });
+                for c in &body.collisions {
+                    match &c.shape {
+                        Shape::Cuboid { half_extents: h } => e.cubes.push(CubePrimitive {
+                            pose: Some(pose(&c.origin)),
+                            size: Some(Vector3 { x: 2.0 * h.x as f64, y: 2.0 * h.y as f64, z: 2.0 * h.z as f64 }),
+                            color,
+                        }),
+                        Shape::Sphere { radius } => e.spheres.push(SpherePrimitive {
+                            pose: Some(pose(&c.origin)),
+                            size: Some(Vector3 { x: 2.0 * *radius as f64, y: 2.0 * *radius as f64, z: 2.0 * *radius as f64 }),
+                            color: Some(Color { r: 0.1, g: 0.1, b: 0.1, a: 1.0 }),
+                        }),
+                        Shape::Capsule { radius, half_length } => {
+                            let d = 2.0 * *radius as f64;
+                            e.cylinders.push(CylinderPrimitive {
+                                pose: Some(pose(&c.origin)),
+                                size: Some(Vector3 { x: d, y: d, z: 2.0 * *half_length as f64 }),
+                                bottom_scale: 1.0,
+                                top_scale: 1.0,
+                                color,
+                            });
+                            for s in [-1.0f32, 1.0] {
+                                let cap = c.origin * Isometry3::translation(0.0, 0.0, s * half_length);
+                                e.spheres.push(SpherePrimitive {
+                                    pose: Some(pose(&cap)),
+                                    size: Some(Vector3 { x: d, y: d, z: d }),
+                                    color,
+                                });
+                            }
+                        }
+                    }
+                }
+                entities.push(e);
+            }
+        }
+        self.scene.log_with_time(&SceneUpdate { deletions: vec![], entities }, ns(t));
+    }
+
+    /// Places each env's frame `envN` on a grid `spacing` m apart in x, so envs do not overlap.
+    pub fn log_env_origins(&self, num_envs: usize, spacing: f32, t: f64) {
+        let transforms = (0..num_envs)
+            .map(|env| FrameTransform {
+                timestamp: Some(stamp(t)),
+                parent_frame_id: "world".into(),
+                child_frame_id: format!("env{env}"),
+                translation: Some(Vector3 { x: (env as f32 * spacing) as f64, y: 0.0, z: 0.0 }),
+                rotation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+            })
+            .collect();
+        self.tf.log_with_time(&FrameTransforms { transforms }, ns(t));
+    }
+
+    /// Logs the world poses of one env's bodies at sim time `t` (names from [`body_names`]).
+    pub fn log_poses(&self, env: usize, names: &[String], poses: &[Isometry3<f32>], t: f64) {
+        let transforms = names
+            .iter()
+            .zip(poses)
+            .map(|(name, iso)| {
+                let p = pose(iso);
+                FrameTransform {
+                    timestamp: Some(stamp(t)),
+                    parent_frame_id: format!("env{env}"),
+                    child_frame_id: link_frame(env, name),
+                    translation: p.position,
+                    rotation: p.orientation,
+                }
+            })
+            .collect();
+        self.tf.log_with_time(&FrameTransforms { transforms }, ns(t));
+    }
+
+    /// Logs a JSON value on `topic`, whose channel is created with `schema` (a jsonschema) on first use.
+    pub fn log_json(&mut self, topic: &str, schema: &serde_json::Value, value: &serde_json::Value, t: f64) {
+        let ctx = &self.ctx;
+        let ch = self.json.entry(topic.to_string()).or_insert_with(|| {
+            ctx.channel_builder(topic)
+                .message_encoding("json")
+                .schema(Schema::new(topic.trim_start_matches('/'), "jsonschema", schema.to_string().into_bytes()))
+                .build_raw()
+                .expect("a fresh topic name")
+        });
+        let bytes = serde_json::to_vec(value).expect("JSON values serialise");
+        ch.log_with_meta(&bytes, foxglove::PartialMetadata::with_log_time(ns(t)));
+    }
+
+    /// Writes an MCAP metadata record.
+    pub fn metadata(&self, name: &str, entries: BTreeMap<String, String>) -> Result<(), LogError> {
+        self.handle
+            .write_metadata(name, entries)
+            .map_err(|source| LogError::Mcap { path: self.partial.clone(), source })
+    }
+
+    /// Closes the file and moves it to its final name.
+    pub fn finish(self) -> Result<PathBuf, LogError> {
+        let Self { handle, partial, path, .. } = self;
+        let writer = handle.close().map_err(|source| LogError::Mcap { path: partial.clone(), source })?;
+        let file = writer
+            .into_inner()
+            .map_err(|e| LogError::Io { path: partial.clone(), source: e.into_error() })?;
+        file.sync_all().map_err(|source| LogError::Io { path: partial.clone(), source })?;
+        std::fs::rename(&partial, &path).map_err(|source| LogError::Io { path: path.clone(), source })?;
+        Ok(path)
+    }
+}

@@ -75,6 +75,8 @@ pub struct Go1World {
     axis: [Vector; NUM_JOINTS],
     /// Rotation of the child frame in the parent frame at q = 0.
     frame_rot: [Rotation; NUM_JOINTS],
+    /// Joint origin (the child frame's origin) in the parent frame.
+    anchor: [Vector; NUM_JOINTS],
     effort: [f32; NUM_JOINTS],
     lower: [f32; NUM_JOINTS],
     upper: [f32; NUM_JOINTS],
@@ -186,6 +188,7 @@ impl Go1World {
         let mut parent = [0; NUM_JOINTS];
         let mut axis = [Vector::X; NUM_JOINTS];
         let mut frame_rot = [Rotation::IDENTITY; NUM_JOINTS];
+        let mut anchor = [Vector::ZERO; NUM_JOINTS];
         let mut effort = [0.0; NUM_JOINTS];
         let mut lower = [0.0; NUM_JOINTS];
         let mut upper = [0.0; NUM_JOINTS];
@@ -202,6 +205,7 @@ impl Go1World {
                 let spec = &leg.joints[k];
                 axis[j] = to_glam(&spec.axis);
                 frame_rot[j] = quat_to_glam(&spec.origin.rotation);
+                anchor[j] = to_glam(&spec.origin.translation.vector);
                 effort[j] = spec.effort;
                 lower[j] = spec.lower;
                 upper[j] = spec.upper;
@@ -242,6 +246,7 @@ impl Go1World {
             parent,
             axis,
             frame_rot,
+            anchor,
             effort,
             lower,
             upper,
@@ -457,6 +462,17 @@ impl Go1World {
             let p = self.world.bodies[self.bodies[i]].position();
             Isometry3::from_parts(nalgebra::Translation3::from(to_na(p.translation)), quat_to_na(p.rotation))
         })
+    }
+
+    /// Largest separation of any impulse joint (parent anchor vs child origin), m.
+    pub fn max_joint_drift(&self) -> f32 {
+        (0..NUM_JOINTS)
+            .map(|j| {
+                let p = self.world.bodies[self.bodies[self.parent[j]]].position();
+                let c = self.world.bodies[self.bodies[1 + j]].position();
+                (p.transform_point(self.anchor[j]) - c.translation).length()
+            })
+            .fold(0.0, f32::max)
     }
 
     /// Physics time step, s.

@@ -1,0 +1,137 @@
+//! `alam bench sim`: physics and env steps per second of the batched simulator.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use alam_robot::RobotModel;
+use alam_sim::{BatchSim, SimConfig};
+use clap::{Args, Subcommand};
+use serde::Serialize;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// The Go1 standing under PD with zero action, stepped in parallel.
+    Sim(SimBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SimBenchArgs {
+    /// Number of envs.
+    #[arg(long, default_value_t = 256)]
+    envs: usize,
+    /// Simulated seconds per env in each repeat.
+    #[arg(long, default_value_t = 2.0)]
+    seconds: f32,
+    /// Worker threads; a comma list (e.g. 1,2) measures each and the scaling between them.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    threads: Vec<usize>,
+    /// Timed repeats per thread count; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// rapier solver iterations per physics step (default: the simulator's).
+    #[arg(long)]
+    solver_iterations: Option<usize>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct SimBenchRow {
+    threads: usize,
+    envs: usize,
+    physics_steps_per_s: f64,
+    physics_steps_per_s_per_core: f64,
+    env_steps_per_s: f64,
+    env_steps_per_s_per_core: f64,
+    repeats_s: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct SimBenchReport {
+    benchmark: &'static str,
+    dt: f32,
+    decimation: usize,
+    solver_iterations: usize,
+    seconds_per_env: f32,
+    rows: Vec<SimBenchRow>,
+    /// Total physics steps/s at the last thread count over the first.
+    scaling: Option<f64>,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
+    let BenchCommand::Sim(a) = cmd;
+    anyhow::ensure!(a.envs >= 1, "--envs must be ≥ 1, got {}", a.envs);
+    anyhow::ensure!(a.seconds > 0.0, "--seconds must be > 0, got {}", a.seconds);
+    anyhow::ensure!(a.repeats >= 1, "--repeats must be ≥ 1, got {}", a.repeats);
+    anyhow::ensure!(a.threads.iter().all(|&t| t >= 1), "--threads must list counts ≥ 1, got {:?}", a.threads);
+    let mut cfg = SimConfig::nominal();
+    if let Some(it) = a.solver_iterations {
+        cfg.solver_iterations = it;
+    }
+    cfg.episode_seconds = 1e6; // no time-outs inside the measurement
+    let model = Arc::new(model);
+    let steps = (a.seconds / (cfg.dt * cfg.decimation as f32)).round().max(1.0) as usize;
+    let mut rows = Vec::new();
+    for &threads in &a.threads {
+        let mut times = Vec::with_capacity(a.repeats);
+        for rep in 0..a.repeats {
+            let mut sim = BatchSim::new(model.clone(), cfg.clone(), a.envs, rep as u64, Some(threads))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let targets = vec![alam_robot::default_joint_pose(); a.envs];
+            let t0 = Instant::now();
+            for _ in 0..steps {
+                sim.step(&targets);
+                sim.reset_done();
+            }
+            times.push(t0.elapsed().as_secs_f64());
+        }
+        let t = median(&mut times.clone());
+        let env_steps = (steps * a.envs) as f64;
+        let physics = env_steps * cfg.decimation as f64;
+        rows.push(SimBenchRow {
+            threads,
+            envs: a.envs,
+            physics_steps_per_s: physics / t,
+            physics_steps_per_s_per_core: physics / t / threads as f64,
+            env_steps_per_s: env_steps / t,
+            env_steps_per_s_per_core: env_steps / t / threads as f64,
+            repeats_s: times,
+        });
+    }
+    let scaling = (rows.len() > 1).then(|| rows[rows.len() - 1].physics_steps_per_s / rows[0].physics_steps_per_s);
+    let report = SimBenchReport {
+        benchmark: "sim: Go1 standing, zero action, PD every physics step",
+        dt: cfg.dt,
+        decimation: cfg.decimation,
+        solver_iterations: cfg.solver_iterations,
+        seconds_per_env: a.seconds,
+        rows,
+        scaling,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} (dt {} s, decimation {}, {} solver iterations, {} s per env, median of {})",
+            report.benchmark, report.dt, report.decimation, report.solver_iterations, a.seconds, a.repeats
+        );
+        println!("{:>7} {:>6} {:>14} {:>14} {:>12} {:>12}", "threads", "envs", "physics/s", "physics/s/core", "env/s", "env/s/core");
+        for r in &report.rows {
+            println!(
+                "{:>7} {:>6} {:>14.0} {:>14.0} {:>12.0} {:>12.0}",
+                r.threads, r.envs, r.physics_steps_per_s, r.physics_steps_per_s_per_core, r.env_steps_per_s, r.env_steps_per_s_per_core
+            );
+        }
+        if let Some(s) = report.scaling {
+            println!("scaling {} → {} threads: {s:.2}×", a.threads[0], a.threads[a.threads.len() - 1]);
+        }
+    }
+    Ok(())
+}
