@@ -31,6 +31,9 @@ pub struct SimBenchArgs {
     /// rapier solver iterations per physics step (default: the simulator's).
     #[arg(long)]
     solver_iterations: Option<usize>,
+    /// Robots sharing one rapier world (default: the simulator's).
+    #[arg(long)]
+    robots_per_world: Option<usize>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -53,6 +56,7 @@ struct SimBenchReport {
     dt: f32,
     decimation: usize,
     solver_iterations: usize,
+    robots_per_world: usize,
     seconds_per_env: f32,
     rows: Vec<SimBenchRow>,
     /// Total physics steps/s at the last thread count over the first.
@@ -74,6 +78,9 @@ pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
     let mut cfg = SimConfig::nominal();
     if let Some(it) = a.solver_iterations {
         cfg.solver_iterations = it;
+    }
+    if let Some(k) = a.robots_per_world {
+        cfg.robots_per_world = k;
     }
     cfg.episode_seconds = 1e6; // no time-outs inside the measurement
     let model = Arc::new(model);
@@ -111,6 +118,7 @@ pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
         dt: cfg.dt,
         decimation: cfg.decimation,
         solver_iterations: cfg.solver_iterations,
+        robots_per_world: cfg.robots_per_world,
         seconds_per_env: a.seconds,
         rows,
         scaling,
@@ -119,8 +127,8 @@ pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} (dt {} s, decimation {}, {} solver iterations, {} s per env, median of {})",
-            report.benchmark, report.dt, report.decimation, report.solver_iterations, a.seconds, a.repeats
+            "{} (dt {} s, decimation {}, {} solver iterations, {} robots per world, {} s per env, median of {})",
+            report.benchmark, report.dt, report.decimation, report.solver_iterations, report.robots_per_world, a.seconds, a.repeats
         );
         println!("{:>7} {:>6} {:>14} {:>14} {:>12} {:>12}", "threads", "envs", "physics/s", "physics/s/core", "env/s", "env/s/core");
         for r in &report.rows {

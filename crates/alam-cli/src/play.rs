@@ -88,8 +88,8 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     for step in 0..steps {
         sim.step(&targets);
         let t = (step + 1) as f64 * policy_dt;
-        for (i, env) in sim.envs().iter().enumerate() {
-            let s = &env.state;
+        for (i, env) in sim.envs().enumerate() {
+            let s = sim.state(i);
             match env.outcome {
                 Outcome::Fall => falls += 1,
                 Outcome::TimeOut => timeouts += 1,
@@ -107,11 +107,12 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
             roll = roll.max(r.abs());
             pitch = pitch.max(p.abs());
             feet += s.foot_contact.iter().filter(|&&c| c).count() as u64;
-            drift = drift.max(env.world.max_joint_drift());
+            let (world, r) = sim.world_of(i);
+            drift = drift.max(world.max_joint_drift(r));
             if let Some(log) = &log
                 && i < logged
             {
-                log.log_poses(i, &names, &env.world.body_poses(), t);
+                log.log_poses(i, &names, &sim.body_poses(i), t);
             }
         }
         sim.reset_done();

@@ -1,5 +1,5 @@
-//! Many envs stepped in parallel with rayon, each with its own world and random stream, so
-//! the result is bit-identical whatever the thread count.
+//! Many envs stepped in parallel with rayon. Each env has its own random stream and a fixed
+//! seat in a fixed world, so the result is bit-identical whatever the thread count.
 
 use std::sync::Arc;
 
@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::config::SimConfig;
 use crate::state::RobotState;
-use crate::world::{DomainParams, Go1World, uniform};
+use crate::world::{DomainParams, Go1World, NUM_BODIES, uniform};
 
 /// How the last policy step ended for one env.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -23,7 +23,7 @@ pub enum Outcome {
     TimeOut,
     /// The robot fell: trunk or thigh on the ground, or tilt beyond the limit.
     Fall,
-    /// The physics produced a non-finite state; the env was rebuilt, nothing reached a policy.
+    /// The physics produced a non-finite state; the env is reset, nothing reached a policy.
     Fault,
 }
 
@@ -34,18 +34,22 @@ impl Outcome {
     }
 }
 
-/// One env of a batch: its world, last read-out, random stream and episode clock.
+/// One env's random stream and episode clock (its state read-out is [`BatchSim::state`]).
 pub struct Env {
-    /// The physics world.
-    pub world: Go1World,
-    /// State read-out after the last policy step (or reset).
-    pub state: RobotState,
     /// This env's random stream (resets, randomisation; tasks may draw from it too).
     pub rng: StdRng,
     /// Policy steps since the episode began.
     pub step: u32,
     /// How the last step ended.
     pub outcome: Outcome,
+}
+
+/// A world and the envs seated in it.
+struct Group {
+    world: Go1World,
+    /// Read-out after the last policy step (or reset), one per robot.
+    states: Vec<RobotState>,
+    envs: Vec<Env>,
 }
 
 /// Errors building a batch.
@@ -66,9 +70,9 @@ pub enum SimError {
 
 /// A batch of independent Go1 envs.
 pub struct BatchSim {
-    envs: Vec<Env>,
-    model: Arc<RobotModel>,
+    groups: Vec<Group>,
     cfg: SimConfig,
+    num_envs: usize,
     pool: rayon::ThreadPool,
     faults: u64,
 }
@@ -99,28 +103,35 @@ impl BatchSim {
             .num_threads(threads)
             .build()
             .map_err(|source| SimError::Threads { threads, source })?;
-        let envs = pool.install(|| {
-            (0..num_envs)
+        let per = cfg.robots_per_world;
+        let groups = pool.install(|| {
+            (0..num_envs.div_ceil(per))
                 .into_par_iter()
-                .map(|i| {
-                    let mut env = Env {
-                        world: Go1World::new(&model, &cfg),
-                        state: RobotState::default(),
-                        rng: env_rng(seed, i),
-                        step: 0,
-                        outcome: Outcome::Running,
+                .map(|g| {
+                    let first = g * per;
+                    let n = per.min(num_envs - first);
+                    let mut group = Group {
+                        world: Go1World::new(&model, &cfg, n),
+                        states: vec![RobotState::default(); n],
+                        envs: (0..n)
+                            .map(|r| Env {
+                                rng: env_rng(seed, first + r),
+                                step: 0,
+                                outcome: Outcome::Running,
+                            })
+                            .collect(),
                     };
-                    reset_env(&mut env, &cfg);
-                    env
+                    group.reset(&cfg, |_| true);
+                    group
                 })
                 .collect()
         });
-        Ok(Self { envs, model, cfg, pool, faults: 0 })
+        Ok(Self { groups, cfg, num_envs, pool, faults: 0 })
     }
 
     /// Number of envs.
     pub fn num_envs(&self) -> usize {
-        self.envs.len()
+        self.num_envs
     }
 
     /// The settings in force.
@@ -128,17 +139,45 @@ impl BatchSim {
         &self.cfg
     }
 
-    /// The envs, for reading.
-    pub fn envs(&self) -> &[Env] {
-        &self.envs
+    fn seat(&self, i: usize) -> (usize, usize) {
+        (i / self.cfg.robots_per_world, i % self.cfg.robots_per_world)
     }
 
-    /// The envs, for tasks that set targets or read states themselves.
-    pub fn envs_mut(&mut self) -> &mut [Env] {
-        &mut self.envs
+    /// Env `i`.
+    pub fn env(&self, i: usize) -> &Env {
+        let (g, r) = self.seat(i);
+        &self.groups[g].envs[r]
     }
 
-    /// The worker pool the batch steps on (tasks run their per-env work on it too).
+    /// All envs in index order.
+    pub fn envs(&self) -> impl Iterator<Item = &Env> {
+        self.groups.iter().flat_map(|g| g.envs.iter())
+    }
+
+    /// Env `i`'s state read-out after the last step (or reset).
+    pub fn state(&self, i: usize) -> &RobotState {
+        let (g, r) = self.seat(i);
+        &self.groups[g].states[r]
+    }
+
+    /// All state read-outs in env order.
+    pub fn states(&self) -> impl Iterator<Item = &RobotState> {
+        self.groups.iter().flat_map(|g| g.states.iter())
+    }
+
+    /// The world env `i` lives in and its robot index there.
+    pub fn world_of(&self, i: usize) -> (&Go1World, usize) {
+        let (g, r) = self.seat(i);
+        (&self.groups[g].world, r)
+    }
+
+    /// Poses of env `i`'s bodies relative to its origin (see [`Go1World::body_poses`]).
+    pub fn body_poses(&self, i: usize) -> [Isometry3<f32>; NUM_BODIES] {
+        let (w, r) = self.world_of(i);
+        w.body_poses(r)
+    }
+
+    /// The worker pool the batch steps on.
     pub fn pool(&self) -> &rayon::ThreadPool {
         &self.pool
     }
@@ -149,32 +188,30 @@ impl BatchSim {
     }
 
     /// One policy step for every env: sets PD targets, runs `decimation` physics steps, reads
-    /// the state and decides each env's [`Outcome`]. Finished envs keep their final state until
+    /// the states and decides each env's [`Outcome`]. Finished envs keep their final state until
     /// [`Self::reset_done`].
     pub fn step(&mut self, targets: &[[f32; NUM_JOINTS]]) {
-        assert_eq!(targets.len(), self.envs.len(), "one target vector per env");
+        assert_eq!(targets.len(), self.num_envs, "one target vector per env");
         let cfg = &self.cfg;
-        let model = &self.model;
+        let per = cfg.robots_per_world;
         self.pool.install(|| {
-            self.envs.par_iter_mut().zip(targets.par_iter()).for_each(|(env, target)| {
-                env.world.set_targets(target);
-                step_env(env, cfg, model);
+            self.groups.par_iter_mut().zip(targets.par_chunks(per)).for_each(|(group, targets)| {
+                for (r, t) in targets.iter().enumerate() {
+                    group.world.set_targets(r, t);
+                }
+                group.step(cfg);
             })
         });
-        self.faults += self.envs.iter().filter(|e| e.outcome == Outcome::Fault).count() as u64;
+        self.faults += self.envs().filter(|e| e.outcome == Outcome::Fault).count() as u64;
     }
 
     /// Resets, in place, every env whose episode ended; returns how many were reset.
     pub fn reset_done(&mut self) -> usize {
         let cfg = &self.cfg;
         self.pool.install(|| {
-            self.envs
+            self.groups
                 .par_iter_mut()
-                .filter(|e| e.outcome.is_done())
-                .map(|env| {
-                    reset_env(env, cfg);
-                    1
-                })
+                .map(|group| group.reset(cfg, |env| env.outcome.is_done()))
                 .sum()
         })
     }
@@ -182,24 +219,38 @@ impl BatchSim {
     /// Resets every env (a new episode for all).
     pub fn reset_all(&mut self) {
         let cfg = &self.cfg;
-        self.pool.install(|| self.envs.par_iter_mut().for_each(|env| reset_env(env, cfg)));
+        self.pool.install(|| {
+            self.groups.par_iter_mut().for_each(|group| {
+                group.reset(cfg, |_| true);
+            })
+        });
     }
 }
 
-/// Steps one env through one policy step and classifies the result.
-pub fn step_env(env: &mut Env, cfg: &SimConfig, model: &RobotModel) {
-    for _ in 0..cfg.decimation {
-        env.world.step_physics();
+impl Group {
+    /// One policy step of every robot in the world; classifies each env.
+    fn step(&mut self, cfg: &SimConfig) {
+        for _ in 0..cfg.decimation {
+            self.world.step_physics();
+        }
+        self.world.read_states(&mut self.states);
+        for (r, env) in self.envs.iter_mut().enumerate() {
+            env.step += 1;
+            env.outcome =
+                if self.world.faulted(r) { Outcome::Fault } else { classify(&self.states[r], env.step, cfg) };
+        }
     }
-    env.world.read_state(&mut env.state);
-    env.step += 1;
-    env.outcome = classify(&env.state, env.step, cfg);
-    if env.outcome == Outcome::Fault {
-        // The world's state is garbage: rebuild it, keeping the random stream.
-        let params = *env.world.params();
-        env.world = Go1World::new(model, cfg);
-        env.world.set_params(params);
-        env.state = RobotState::default();
+
+    /// Resets the envs for which `pick` holds; returns how many.
+    fn reset(&mut self, cfg: &SimConfig, pick: impl Fn(&Env) -> bool) -> usize {
+        let mut n = 0;
+        for r in 0..self.envs.len() {
+            if pick(&self.envs[r]) {
+                reset_env(&mut self.world, r, &mut self.envs[r], &mut self.states[r], cfg);
+                n += 1;
+            }
+        }
+        n
     }
 }
 
@@ -222,28 +273,25 @@ pub fn classify(s: &RobotState, step: u32, cfg: &SimConfig) -> Outcome {
     }
 }
 
-/// Starts a new episode: new domain parameters, a random pose near the default, at rest.
-pub fn reset_env(env: &mut Env, cfg: &SimConfig) {
-    let r = &cfg.reset;
+/// Starts a new episode for robot `r` of `world`: new domain parameters, a random pose near
+/// the default, at rest.
+pub fn reset_env(world: &mut Go1World, r: usize, env: &mut Env, state: &mut RobotState, cfg: &SimConfig) {
+    let rc = &cfg.reset;
     let params = DomainParams::sample(&cfg.randomization, &mut env.rng);
     let mut q = alam_robot::default_joint_pose();
     for qj in &mut q {
-        *qj *= uniform(&mut env.rng, r.joint_scale[0], r.joint_scale[1]);
+        *qj *= uniform(&mut env.rng, rc.joint_scale[0], rc.joint_scale[1]);
     }
-    env.world.clamp_to_limits(&mut q);
-    let yaw = uniform(&mut env.rng, -r.yaw, r.yaw);
-    let x = uniform(&mut env.rng, -r.xy, r.xy);
-    let y = uniform(&mut env.rng, -r.xy, r.xy);
-    let z = env.world.standing_height(&q, r.drop_height);
+    world.clamp_to_limits(&mut q);
+    let yaw = uniform(&mut env.rng, -rc.yaw, rc.yaw);
+    let x = uniform(&mut env.rng, -rc.xy, rc.xy);
+    let y = uniform(&mut env.rng, -rc.xy, rc.xy);
+    let z = world.standing_height(&q, rc.drop_height);
     let base = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
-    env.world.set_params(params);
-    env.world.set_pose(&base, &q);
-    env.world.read_state(&mut env.state);
-    // Contacts of the previous episode are stale after the teleport: report none.
-    env.state.foot_contact = [false; 4];
-    env.state.foot_force = [nalgebra::Vector3::zeros(); 4];
-    env.state.center_of_pressure = None;
-    env.state.body_contact = Default::default();
+    world.set_params(r, params);
+    world.set_pose(r, &base, &q);
+    // Contacts of the previous episode are stale after the teleport: the read-out reports none.
+    world.read_state_without_contacts(r, state);
     env.step = 0;
     env.outcome = Outcome::Running;
 }

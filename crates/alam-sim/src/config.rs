@@ -18,6 +18,10 @@ pub struct SimConfig {
     pub solver_iterations: usize,
     /// Warm-start joint impulses across steps (fewer iterations for the same joint stiffness).
     pub warmstart_joints: bool,
+    /// Robots (envs) sharing one rapier world, so the solver can batch their joints in SIMD
+    /// lanes; they never touch. Env i's result depends on the seed, the config and this
+    /// number, never on the thread count.
+    pub robots_per_world: usize,
     /// Episode length, s; reaching it is a time-out, not a fall.
     pub episode_seconds: f32,
     /// A fall: |roll| or |pitch| beyond this, rad.
@@ -43,6 +47,7 @@ impl Default for SimConfig {
             kd: 0.7,
             solver_iterations: 2,
             warmstart_joints: true,
+            robots_per_world: 32,
             episode_seconds: 20.0,
             fall_tilt: 1.0,
             fall_on_trunk_contact: true,
@@ -84,6 +89,9 @@ impl SimConfig {
         }
         if !(1..=64).contains(&self.solver_iterations) {
             return Err(format!("sim.solver_iterations must be in 1..=64, got {}", self.solver_iterations));
+        }
+        if !(1..=256).contains(&self.robots_per_world) {
+            return Err(format!("sim.robots_per_world must be in 1..=256, got {}", self.robots_per_world));
         }
         if !(self.soft_joint_limit > 0.0 && self.soft_joint_limit <= 1.0) {
             return Err(format!("sim.soft_joint_limit must be in (0, 1], got {}", self.soft_joint_limit));

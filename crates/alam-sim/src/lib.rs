@@ -8,7 +8,7 @@ mod config;
 mod state;
 mod world;
 
-pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env, step_env};
+pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env};
 pub use config::{NOMINAL_FRICTION, RandomizationConfig, ResetConfig, SimConfig};
 pub use state::{BodyContacts, RobotState};
 pub use world::{CONTACT_FORCE_THRESHOLD, DomainParams, Go1World, NUM_BODIES};

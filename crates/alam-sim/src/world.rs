@@ -1,8 +1,14 @@
-//! One env: a rapier world holding the ground and one Go1, stepped under explicit PD torques.
+//! A rapier world holding the ground and a few Go1s, each one env, stepped under explicit PD
+//! torques.
 //!
 //! Joints are rapier impulse joints (measured ~6× faster than reduced-coordinate multibodies
 //! at equal iterations for this robot); the PD torque τ = κP·(q_target − q) − κD·q̇ is applied
 //! every physics step as an equal and opposite torque pair about the joint's world axis.
+//!
+//! Several robots share one world so that rapier's solver can batch their joint constraints
+//! into SIMD lanes (it only vectorises a constraint colour with enough joints in it). Robots
+//! never touch each other (collision groups) and stand on a grid of origins; every position
+//! in the read-out is relative to the robot's own origin, so an env cannot tell it has company.
 
 use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, Shape};
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
@@ -52,24 +58,25 @@ impl DomainParams {
     }
 }
 
-/// Collider slots, stored in each collider's user data.
+/// Collider slots within a robot, stored in each collider's user data beside the robot index.
 const SLOT_TRUNK: u128 = 0;
 const SLOT_THIGH: u128 = 1;
 const SLOT_CALF: u128 = 5;
 const SLOT_FOOT: u128 = 9;
+const SLOTS: u128 = 16;
 
-/// Number of rigid bodies: trunk plus hip, thigh and calf per leg.
+/// Number of rigid bodies per robot: trunk plus hip, thigh and calf per leg.
 pub const NUM_BODIES: usize = 1 + NUM_JOINTS;
 
 /// A foot counts as in contact above this normal force, N (legged_gym's threshold).
 pub const CONTACT_FORCE_THRESHOLD: f32 = 1.0;
 
-/// One simulated Go1 on flat ground.
-pub struct Go1World {
-    world: PhysicsWorld,
-    /// Trunk first, then per leg hip, thigh, calf: body `1 + j` is the child of joint `j`.
-    bodies: [RigidBodyHandle; NUM_BODIES],
-    /// Parent body index of joint j.
+/// Distance between neighbouring robot origins in a shared world, m.
+const ROBOT_SPACING: f32 = 4.0;
+
+/// What every robot of a world shares: the model's joints, limits and geometry.
+struct Layout {
+    /// Parent body index of joint j (body `1 + j` is its child).
     parent: [usize; NUM_JOINTS],
     /// Joint axis in the child frame.
     axis: [Vector; NUM_JOINTS],
@@ -82,19 +89,36 @@ pub struct Go1World {
     upper: [f32; NUM_JOINTS],
     soft_lower: [f32; NUM_JOINTS],
     soft_upper: [f32; NUM_JOINTS],
-    ground: ColliderHandle,
-    robot_colliders: Vec<ColliderHandle>,
     foot_offset: [Vector; NUM_LEGS],
     foot_radius: f32,
     kinematics: [LegKinematics; NUM_LEGS],
     trunk_inertial: alam_robot::Inertial,
-    kp: f32,
-    kd: f32,
+}
+
+/// One robot's handles and controller state.
+struct Robot {
+    /// Trunk first, then per leg hip, thigh, calf.
+    bodies: [RigidBodyHandle; NUM_BODIES],
+    colliders: Vec<ColliderHandle>,
+    /// This robot's origin in the shared world.
+    origin: Vector,
     params: DomainParams,
     q_target: [f32; NUM_JOINTS],
     torques: [f32; NUM_JOINTS],
     /// Last joint reading, to unwrap angles past ±π (the thigh's range reaches 4.5 rad).
     q_last: [f32; NUM_JOINTS],
+    /// rapier quarantined one of this robot's bodies (non-finite state) since the last reset.
+    faulted: bool,
+}
+
+/// A rapier world with the ground plane and `num_robots` Go1s (one env each).
+pub struct Go1World {
+    world: PhysicsWorld,
+    ground: ColliderHandle,
+    layout: Layout,
+    robots: Vec<Robot>,
+    kp: f32,
+    kd: f32,
 }
 
 pub(crate) fn to_glam(v: &Vector3<f32>) -> Vector {
@@ -125,6 +149,7 @@ fn shape_to_collider(shape: &Shape) -> ColliderBuilder {
     }
 }
 
+/// Mass properties of a body with `extra_mass` added at its CoM (inertia scaled with the mass).
 fn mass_properties(i: &alam_robot::Inertial, extra_mass: f32) -> MassProperties {
     let m = i.inertia;
     let scale = (i.mass + extra_mass) / i.mass;
@@ -140,9 +165,47 @@ fn wrap_pi(a: f32) -> f32 {
     a - TAU * ((a + PI) / TAU).floor()
 }
 
+impl Layout {
+    fn new(model: &RobotModel, cfg: &SimConfig) -> Self {
+        let mut l = Layout {
+            parent: [0; NUM_JOINTS],
+            axis: [Vector::X; NUM_JOINTS],
+            frame_rot: [Rotation::IDENTITY; NUM_JOINTS],
+            anchor: [Vector::ZERO; NUM_JOINTS],
+            effort: [0.0; NUM_JOINTS],
+            lower: [0.0; NUM_JOINTS],
+            upper: [0.0; NUM_JOINTS],
+            soft_lower: [0.0; NUM_JOINTS],
+            soft_upper: [0.0; NUM_JOINTS],
+            foot_offset: [Vector::ZERO; NUM_LEGS],
+            foot_radius: model.legs[0].foot_radius,
+            kinematics: std::array::from_fn(|leg| LegKinematics::new(model, leg)),
+            trunk_inertial: model.trunk.inertial.clone(),
+        };
+        for j in 0..NUM_JOINTS {
+            let spec = model.joint(j);
+            l.parent[j] = if j % 3 == 0 { 0 } else { j }; // the trunk, or the previous link's body
+            l.axis[j] = to_glam(&spec.axis);
+            l.frame_rot[j] = quat_to_glam(&spec.origin.rotation);
+            l.anchor[j] = to_glam(&spec.origin.translation.vector);
+            l.effort[j] = spec.effort;
+            l.lower[j] = spec.lower;
+            l.upper[j] = spec.upper;
+            let mid = 0.5 * (spec.lower + spec.upper);
+            let half = 0.5 * (spec.upper - spec.lower) * cfg.soft_joint_limit;
+            l.soft_lower[j] = mid - half;
+            l.soft_upper[j] = mid + half;
+        }
+        for leg in 0..NUM_LEGS {
+            l.foot_offset[leg] = to_glam(&model.legs[leg].foot_offset);
+        }
+        l
+    }
+}
+
 impl Go1World {
-    /// Builds a world with the ground plane and the robot standing in its default pose.
-    pub fn new(model: &RobotModel, cfg: &SimConfig) -> Self {
+    /// Builds a world with the ground plane and `num_robots` robots standing in the default pose.
+    pub fn new(model: &RobotModel, cfg: &SimConfig, num_robots: usize) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         let ip = &mut world.integration_parameters;
@@ -151,7 +214,7 @@ impl Go1World {
         ip.warmstart_joints = cfg.warmstart_joints;
         ip.max_ccd_substeps = 0;
 
-        // Robot colliders touch only the ground (group 2); the ground touches the robot (group 1).
+        // Robot colliders touch only the ground (group 2); the ground touches the robots (group 1).
         let robot_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let ground_groups = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
         let ground = world.colliders.insert(
@@ -159,269 +222,241 @@ impl Go1World {
                 .collision_groups(ground_groups)
                 .friction(crate::config::NOMINAL_FRICTION),
         );
+        let layout = Layout::new(model, cfg);
+        let side = (num_robots as f32).sqrt().ceil() as usize;
+        let mut robots = Vec::with_capacity(num_robots);
+        for r in 0..num_robots {
+            let origin = Vector::new((r % side) as f32 * ROBOT_SPACING, (r / side) as f32 * ROBOT_SPACING, 0.0);
+            robots.push(Self::add_robot(&mut world, model, &layout, r, origin, robot_groups));
+        }
+        let mut w = Self { world, ground, layout, robots, kp: cfg.kp, kd: cfg.kd };
+        let q0 = alam_robot::default_joint_pose();
+        let h = w.standing_height(&q0, 0.0);
+        for r in 0..num_robots {
+            w.set_pose(r, &Isometry3::translation(0.0, 0.0, h), &q0);
+        }
+        w
+    }
 
-        let mut robot_colliders = Vec::new();
-        let add_body = |world: &mut PhysicsWorld, inertial: &alam_robot::Inertial| {
+    fn add_robot(
+        world: &mut PhysicsWorld,
+        model: &RobotModel,
+        layout: &Layout,
+        index: usize,
+        origin: Vector,
+        groups: InteractionGroups,
+    ) -> Robot {
+        let mut colliders = Vec::new();
+        let mut add_body = |world: &mut PhysicsWorld, body: &alam_robot::LinkBody, slot: Option<u128>, leg: usize| {
             let rb = RigidBodyBuilder::dynamic()
                 .can_sleep(false)
-                .additional_mass_properties(mass_properties(inertial, 0.0))
+                .user_data(index as u128)
+                .additional_mass_properties(mass_properties(&body.inertial, 0.0))
                 .build();
-            world.bodies.insert(rb)
-        };
-        let mut add_collider = |world: &mut PhysicsWorld, body, c: &alam_robot::CollisionShape, slot: u128| {
-            let col = shape_to_collider(&c.shape)
-                .position(iso_to_pose(&c.origin))
-                .density(0.0)
-                .collision_groups(robot_groups)
-                .friction(crate::config::NOMINAL_FRICTION)
-                .user_data(slot)
-                .build();
-            let PhysicsWorld { colliders, bodies, .. } = world;
-            robot_colliders.push(colliders.insert_with_parent(col, body, bodies));
-        };
-
-        let trunk = add_body(&mut world, &model.trunk.inertial);
-        for c in &model.trunk.collisions {
-            add_collider(&mut world, trunk, c, SLOT_TRUNK);
-        }
-        let mut bodies = [trunk; NUM_BODIES];
-        let mut parent = [0; NUM_JOINTS];
-        let mut axis = [Vector::X; NUM_JOINTS];
-        let mut frame_rot = [Rotation::IDENTITY; NUM_JOINTS];
-        let mut anchor = [Vector::ZERO; NUM_JOINTS];
-        let mut effort = [0.0; NUM_JOINTS];
-        let mut lower = [0.0; NUM_JOINTS];
-        let mut upper = [0.0; NUM_JOINTS];
-        let mut soft_lower = [0.0; NUM_JOINTS];
-        let mut soft_upper = [0.0; NUM_JOINTS];
-        let mut foot_offset = [Vector::ZERO; NUM_LEGS];
-        let mut foot_radius = 0.02;
-        for (l, leg) in model.legs.iter().enumerate() {
-            for k in 0..3 {
-                let j = 3 * l + k;
-                let b = add_body(&mut world, &leg.bodies[k].inertial);
-                bodies[1 + j] = b;
-                parent[j] = if k == 0 { 0 } else { j }; // body index of the previous link
-                let spec = &leg.joints[k];
-                axis[j] = to_glam(&spec.axis);
-                frame_rot[j] = quat_to_glam(&spec.origin.rotation);
-                anchor[j] = to_glam(&spec.origin.translation.vector);
-                effort[j] = spec.effort;
-                lower[j] = spec.lower;
-                upper[j] = spec.upper;
-                let mid = 0.5 * (spec.lower + spec.upper);
-                let half = 0.5 * (spec.upper - spec.lower) * cfg.soft_joint_limit;
-                soft_lower[j] = mid - half;
-                soft_upper[j] = mid + half;
-                let slot = match k {
-                    0 => None,
-                    1 => Some(SLOT_THIGH + l as u128),
-                    _ => Some(SLOT_CALF + l as u128),
+            let handle = world.bodies.insert(rb);
+            for c in &body.collisions {
+                // The foot sphere rides on the calf body with its own slot.
+                let slot = match (&c.shape, slot) {
+                    (Shape::Sphere { .. }, Some(s)) if s >= SLOT_CALF => Some(SLOT_FOOT + leg as u128),
+                    (_, s) => s,
                 };
-                for c in &leg.bodies[k].collisions {
-                    let is_foot = matches!(c.shape, Shape::Sphere { .. }) && k == 2;
-                    let slot = if is_foot { Some(SLOT_FOOT + l as u128) } else { slot };
-                    if let Some(slot) = slot {
-                        add_collider(&mut world, b, c, slot);
-                    }
-                }
+                let Some(slot) = slot else { continue };
+                let col = shape_to_collider(&c.shape)
+                    .position(iso_to_pose(&c.origin))
+                    .density(0.0)
+                    .collision_groups(groups)
+                    .friction(crate::config::NOMINAL_FRICTION)
+                    .user_data(index as u128 * SLOTS + slot)
+                    .build();
+                let PhysicsWorld { colliders: set, bodies, .. } = world;
+                colliders.push(set.insert_with_parent(col, handle, bodies));
+            }
+            handle
+        };
+        let trunk = add_body(world, &model.trunk, Some(SLOT_TRUNK), 0);
+        let mut bodies = [trunk; NUM_BODIES];
+        for (leg, l) in model.legs.iter().enumerate() {
+            for k in 0..3 {
+                let j = 3 * leg + k;
+                // Hips carry no collision shape: they sit inside the trunk's box.
+                let slot = [None, Some(SLOT_THIGH + leg as u128), Some(SLOT_CALF + leg as u128)][k];
+                bodies[1 + j] = add_body(world, &l.bodies[k], slot, leg);
+                let spec = &l.joints[k];
+                let to_axis = Rotation::from_rotation_arc(Vector::X, layout.axis[j]);
                 let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                    .local_frame1(Pose::from_parts(
-                        to_glam(&spec.origin.translation.vector),
-                        frame_rot[j] * Rotation::from_rotation_arc(Vector::X, axis[j]),
-                    ))
-                    .local_frame2(Pose::from_parts(Vector::ZERO, Rotation::from_rotation_arc(Vector::X, axis[j])))
+                    .local_frame1(Pose::from_parts(layout.anchor[j], layout.frame_rot[j] * to_axis))
+                    .local_frame2(Pose::from_parts(Vector::ZERO, to_axis))
                     .limits(JointAxis::AngX, [spec.lower, spec.upper])
                     .contacts_enabled(false)
                     .build();
-                world.impulse_joints.insert(bodies[parent[j]], b, joint, true);
+                world.impulse_joints.insert(bodies[layout.parent[j]], bodies[1 + j], joint, true);
             }
-            foot_offset[l] = to_glam(&leg.foot_offset);
-            foot_radius = leg.foot_radius;
         }
-        let kinematics = std::array::from_fn(|l| LegKinematics::new(model, l));
-        let mut w = Self {
-            world,
+        Robot {
             bodies,
-            parent,
-            axis,
-            frame_rot,
-            anchor,
-            effort,
-            lower,
-            upper,
-            soft_lower,
-            soft_upper,
-            ground,
-            robot_colliders,
-            foot_offset,
-            foot_radius,
-            kinematics,
-            trunk_inertial: model.trunk.inertial.clone(),
-            kp: cfg.kp,
-            kd: cfg.kd,
+            colliders,
+            origin,
             params: DomainParams::nominal(),
             q_target: alam_robot::default_joint_pose(),
             torques: [0.0; NUM_JOINTS],
-            q_last: [0.0; NUM_JOINTS],
-        };
-        let q0 = alam_robot::default_joint_pose();
-        let h = w.standing_height(&q0, 0.0);
-        w.set_pose(&Isometry3::translation(0.0, 0.0, h), &q0);
-        w
+            q_last: alam_robot::default_joint_pose(),
+            faulted: false,
+        }
+    }
+
+    /// Number of robots (envs) in this world.
+    pub fn num_robots(&self) -> usize {
+        self.robots.len()
     }
 
     /// Trunk height at which the lowest foot of pose `q` (level trunk) clears the ground by `clearance`.
     pub fn standing_height(&self, q: &[f32; NUM_JOINTS], clearance: f32) -> f32 {
         let lowest = (0..NUM_LEGS)
-            .map(|l| self.kinematics[l].foot_position([q[3 * l], q[3 * l + 1], q[3 * l + 2]]).z)
+            .map(|l| self.layout.kinematics[l].foot_position([q[3 * l], q[3 * l + 1], q[3 * l + 2]]).z)
             .fold(f32::INFINITY, f32::min);
-        -lowest + self.foot_radius + clearance
+        -lowest + self.layout.foot_radius + clearance
     }
 
     /// Clamps joint angles into the URDF limits.
     pub fn clamp_to_limits(&self, q: &mut [f32; NUM_JOINTS]) {
         for j in 0..NUM_JOINTS {
-            q[j] = q[j].clamp(self.lower[j], self.upper[j]);
+            q[j] = q[j].clamp(self.layout.lower[j], self.layout.upper[j]);
         }
     }
 
-    /// Places the trunk at `base` and the joints at `q`, at rest; PD targets become `q`.
-    pub fn set_pose(&mut self, base: &Isometry3<f32>, q: &[f32; NUM_JOINTS]) {
-        let mut poses = [*base; NUM_BODIES];
+    /// Places robot `r`'s trunk at `base` (relative to its origin) and its joints at `q`, at
+    /// rest; its PD targets become `q`.
+    pub fn set_pose(&mut self, r: usize, base: &Isometry3<f32>, q: &[f32; NUM_JOINTS]) {
+        let robot = &mut self.robots[r];
+        let base = Isometry3::from_parts(
+            nalgebra::Translation3::from(base.translation.vector + to_na(robot.origin)),
+            base.rotation,
+        );
+        let mut poses = [base; NUM_BODIES];
         for l in 0..NUM_LEGS {
-            let links = self.kinematics[l].link_poses([q[3 * l], q[3 * l + 1], q[3 * l + 2]]);
+            let links = self.layout.kinematics[l].link_poses([q[3 * l], q[3 * l + 1], q[3 * l + 2]]);
             for k in 0..3 {
                 poses[1 + 3 * l + k] = base * links[k];
             }
         }
-        for (h, pose) in self.bodies.iter().zip(&poses) {
+        for (h, pose) in robot.bodies.iter().zip(&poses) {
             let rb = &mut self.world.bodies[*h];
+            if !rb.is_enabled() {
+                rb.set_enabled(true);
+            }
             rb.set_position(iso_to_pose(pose), false);
             rb.set_linvel(Vector::ZERO, false);
             rb.set_angvel(Vector::ZERO, false);
             rb.reset_forces(false);
             rb.reset_torques(false);
         }
-        self.q_target = *q;
-        self.q_last = *q;
-        self.torques = [0.0; NUM_JOINTS];
+        robot.q_target = *q;
+        robot.q_last = *q;
+        robot.torques = [0.0; NUM_JOINTS];
+        robot.faulted = false;
     }
 
-    /// Applies domain parameters: payload on the trunk, friction on every robot collider and the ground.
-    pub fn set_params(&mut self, params: DomainParams) {
-        self.params = params;
-        let mp = mass_properties(&self.trunk_inertial, params.payload);
-        self.world.bodies[self.bodies[0]].set_additional_mass_properties(mp, false);
-        for h in self.robot_colliders.iter().chain(std::iter::once(&self.ground)) {
-            self.world.colliders[*h].set_friction(params.friction);
+    /// Whether rapier found robot `r`'s state non-finite since its last [`Self::set_pose`].
+    pub fn faulted(&self, r: usize) -> bool {
+        self.robots[r].faulted
+    }
+
+    /// Applies robot `r`'s domain parameters: payload on the trunk, friction on its colliders.
+    ///
+    /// The ground's friction is set to 1 and combined by product, so each robot sees its own μ.
+    pub fn set_params(&mut self, r: usize, params: DomainParams) {
+        let robot = &mut self.robots[r];
+        robot.params = params;
+        let mp = mass_properties(&self.layout.trunk_inertial, params.payload);
+        self.world.bodies[robot.bodies[0]].set_additional_mass_properties(mp, false);
+        for h in &robot.colliders {
+            let c = &mut self.world.colliders[*h];
+            c.set_friction(params.friction);
+            c.set_friction_combine_rule(CoefficientCombineRule::Multiply);
         }
+        let g = &mut self.world.colliders[self.ground];
+        g.set_friction(1.0);
+        g.set_friction_combine_rule(CoefficientCombineRule::Multiply);
     }
 
-    /// The domain parameters in force.
-    pub fn params(&self) -> &DomainParams {
-        &self.params
+    /// Robot `r`'s domain parameters.
+    pub fn params(&self, r: usize) -> &DomainParams {
+        &self.robots[r].params
     }
 
-    /// Sets the PD targets q_target for the next physics steps.
-    pub fn set_targets(&mut self, q_target: &[f32; NUM_JOINTS]) {
-        self.q_target = *q_target;
+    /// Sets robot `r`'s PD targets q_target for the next physics steps.
+    pub fn set_targets(&mut self, r: usize, q_target: &[f32; NUM_JOINTS]) {
+        self.robots[r].q_target = *q_target;
     }
 
-    /// Sets the PD gains (κP, κD).
+    /// Sets the PD gains (κP, κD) of every robot.
     pub fn set_gains(&mut self, kp: f32, kd: f32) {
         self.kp = kp;
         self.kd = kd;
     }
 
-    /// Reads joint positions (unwrapped against the last reading) and velocities.
-    fn read_joints(&mut self) -> ([f32; NUM_JOINTS], [f32; NUM_JOINTS]) {
+    /// Reads robot `r`'s joint positions (unwrapped against the last reading) and velocities.
+    fn read_joints(&mut self, r: usize) -> ([f32; NUM_JOINTS], [f32; NUM_JOINTS]) {
+        let robot = &mut self.robots[r];
+        let l = &self.layout;
         let mut q = [0.0; NUM_JOINTS];
         let mut qd = [0.0; NUM_JOINTS];
         for j in 0..NUM_JOINTS {
-            let p = &self.world.bodies[self.bodies[self.parent[j]]];
-            let c = &self.world.bodies[self.bodies[1 + j]];
-            let rel = (*p.rotation() * self.frame_rot[j]).inverse() * *c.rotation();
-            let s = Vector::new(rel.x, rel.y, rel.z).dot(self.axis[j]);
+            let p = &self.world.bodies[robot.bodies[l.parent[j]]];
+            let c = &self.world.bodies[robot.bodies[1 + j]];
+            let rel = (*p.rotation() * l.frame_rot[j]).inverse() * *c.rotation();
+            let s = Vector::new(rel.x, rel.y, rel.z).dot(l.axis[j]);
             let angle = 2.0 * s.atan2(rel.w);
-            q[j] = self.q_last[j] + wrap_pi(angle - self.q_last[j]);
-            let world_axis = *c.rotation() * self.axis[j];
-            qd[j] = (c.angvel() - p.angvel()).dot(world_axis);
+            q[j] = robot.q_last[j] + wrap_pi(angle - robot.q_last[j]);
+            qd[j] = (c.angvel() - p.angvel()).dot(*c.rotation() * l.axis[j]);
         }
-        self.q_last = q;
+        robot.q_last = q;
         (q, qd)
     }
 
-    /// One physics step: PD torques from the current state, then rapier integrates dt.
+    /// One physics step of every robot: PD torques from the current state, then rapier integrates dt.
     pub fn step_physics(&mut self) {
-        let (q, qd) = self.read_joints();
-        let mut body_torque = [Vector::ZERO; NUM_BODIES];
-        for j in 0..NUM_JOINTS {
-            let tau = self.params.motor_strength[j] * (self.kp * (self.q_target[j] - q[j]) - self.kd * qd[j]);
-            let tau = tau.clamp(-self.effort[j], self.effort[j]);
-            self.torques[j] = tau;
-            let world_axis = *self.world.bodies[self.bodies[1 + j]].rotation() * self.axis[j];
-            body_torque[1 + j] += world_axis * tau;
-            body_torque[self.parent[j]] -= world_axis * tau;
-        }
-        for (h, t) in self.bodies.iter().zip(body_torque) {
-            let rb = &mut self.world.bodies[*h];
-            rb.reset_torques(false);
-            rb.add_torque(t, false);
+        for r in 0..self.robots.len() {
+            let (q, qd) = self.read_joints(r);
+            let robot = &mut self.robots[r];
+            let l = &self.layout;
+            let mut body_torque = [Vector::ZERO; NUM_BODIES];
+            for j in 0..NUM_JOINTS {
+                let pd = self.kp * (robot.q_target[j] - q[j]) - self.kd * qd[j];
+                let tau = (robot.params.motor_strength[j] * pd).clamp(-l.effort[j], l.effort[j]);
+                robot.torques[j] = tau;
+                let world_axis = *self.world.bodies[robot.bodies[1 + j]].rotation() * l.axis[j];
+                body_torque[1 + j] += world_axis * tau;
+                body_torque[l.parent[j]] -= world_axis * tau;
+            }
+            for (h, t) in robot.bodies.iter().zip(body_torque) {
+                let rb = &mut self.world.bodies[*h];
+                rb.reset_torques(false);
+                rb.add_torque(t, false);
+            }
         }
         self.world.step();
+        for h in self.world.quarantine().bodies() {
+            if let Some(rb) = self.world.bodies.get(*h) {
+                self.robots[rb.user_data as usize].faulted = true;
+            }
+        }
     }
 
-    /// Fills `out` with the current state (see [`RobotState`]).
-    pub fn read_state(&mut self, out: &mut RobotState) {
-        let (q, qd) = self.read_joints();
-        let bodies = &self.world.bodies;
-        let trunk = &bodies[self.bodies[0]];
-        let base_pos = trunk.translation();
-        let base_rot = *trunk.rotation();
-        let inv = base_rot.inverse();
-        let v_origin = trunk.velocity_at_point(base_pos);
-        out.base_position = to_na(base_pos);
-        out.base_orientation = quat_to_na(base_rot);
-        out.projected_gravity = to_na(inv * Vector::NEG_Z);
-        out.base_lin_vel = to_na(inv * v_origin);
-        out.base_ang_vel = to_na(inv * trunk.angvel());
-        out.base_lin_vel_world = to_na(v_origin);
-        out.q = q;
-        out.qd = qd;
-        out.torques = self.torques;
-        out.q_target = self.q_target;
-
-        let mut mass = 0.0;
-        let mut com = Vector::ZERO;
-        for h in &self.bodies {
-            let rb = &bodies[*h];
-            mass += rb.mass();
-            com += rb.center_of_mass() * rb.mass();
+    /// Fills `out[r]` with robot `r`'s state (see [`RobotState`]); `out` has one slot per robot.
+    pub fn read_states(&mut self, out: &mut [RobotState]) {
+        assert_eq!(out.len(), self.robots.len(), "one state per robot");
+        for (r, s) in out.iter_mut().enumerate() {
+            self.read_state_without_contacts(r, s);
         }
-        com /= mass;
-        out.total_mass = mass;
-        out.com_world = to_na(com);
-        out.com_base = to_na(inv * (com - base_pos));
-
-        for l in 0..NUM_LEGS {
-            let calf = &bodies[self.bodies[3 + 3 * l]];
-            let p = calf.position().transform_point(self.foot_offset[l]);
-            out.foot_pos_world[l] = to_na(p);
-            out.foot_pos_base[l] = to_na(inv * (p - base_pos));
-            out.foot_vel_world[l] = to_na(calf.velocity_at_point(p));
-            out.foot_ang_vel_world[l] = to_na(calf.angvel());
-        }
-
         // Contacts: normal impulses summed over the step's substeps; friction from the last substep.
         let inv_dt = 1.0 / self.world.integration_parameters.dt;
         let substeps = self.world.integration_parameters.num_solver_iterations as f32;
-        let mut foot_force = [Vector::ZERO; NUM_LEGS];
-        let mut body_contact = crate::state::BodyContacts::default();
         for pair in self.world.narrow_phase.contact_pairs_with(self.ground) {
             let (other, sign) =
                 if pair.collider1 == self.ground { (pair.collider2, -1.0) } else { (pair.collider1, 1.0) };
-            let slot = self.world.colliders[other].user_data;
+            let data = self.world.colliders[other].user_data;
+            let (s, slot) = (&mut out[(data / SLOTS) as usize], data % SLOTS);
             let mut force = Vector::ZERO;
             for m in pair.solver_manifolds() {
                 for pt in &m.points {
@@ -433,44 +468,94 @@ impl Go1World {
             let force = force * -sign;
             let touching = force.z > CONTACT_FORCE_THRESHOLD;
             match slot {
-                SLOT_TRUNK => body_contact.trunk |= touching,
-                s if (SLOT_THIGH..SLOT_CALF).contains(&s) => body_contact.thigh[(s - SLOT_THIGH) as usize] |= touching,
-                s if (SLOT_CALF..SLOT_FOOT).contains(&s) => body_contact.calf[(s - SLOT_CALF) as usize] |= touching,
-                s => foot_force[(s - SLOT_FOOT) as usize] += force,
+                SLOT_TRUNK => s.body_contact.trunk |= touching,
+                x if x < SLOT_CALF => s.body_contact.thigh[(x - SLOT_THIGH) as usize] |= touching,
+                x if x < SLOT_FOOT => s.body_contact.calf[(x - SLOT_CALF) as usize] |= touching,
+                x => s.foot_force[(x - SLOT_FOOT) as usize] += to_na(force),
             }
         }
-        let mut cop = Vector::ZERO;
-        let mut fz = 0.0;
-        for l in 0..NUM_LEGS {
-            out.foot_force[l] = to_na(foot_force[l]);
-            out.foot_contact[l] = foot_force[l].z > CONTACT_FORCE_THRESHOLD;
-            if out.foot_contact[l] {
-                let ground_point = to_glam(&out.foot_pos_world[l]) - Vector::Z * self.foot_radius;
-                cop += ground_point * foot_force[l].z;
-                fz += foot_force[l].z;
+        for s in out.iter_mut() {
+            let mut cop = Vector3::zeros();
+            let mut fz = 0.0;
+            for l in 0..NUM_LEGS {
+                s.foot_contact[l] = s.foot_force[l].z > CONTACT_FORCE_THRESHOLD;
+                if s.foot_contact[l] {
+                    let ground_point = s.foot_pos_world[l] - Vector3::z() * self.layout.foot_radius;
+                    cop += ground_point * s.foot_force[l].z;
+                    fz += s.foot_force[l].z;
+                }
             }
+            s.center_of_pressure = (fz > 0.0).then(|| cop / fz);
         }
-        out.center_of_pressure = (fz > 0.0).then(|| to_na(cop / fz));
-        out.body_contact = body_contact;
-        out.joint_limit_violations =
-            (0..NUM_JOINTS).filter(|&j| q[j] < self.soft_lower[j] || q[j] > self.soft_upper[j]).count() as u32;
     }
 
-    /// World poses of the trunk and every leg link (trunk, then hip, thigh, calf per leg).
-    pub fn body_poses(&self) -> [Isometry3<f32>; NUM_BODIES] {
+    /// Robot `r`'s read-out with every contact field cleared (used right after a reset).
+    pub fn read_state_without_contacts(&mut self, r: usize, out: &mut RobotState) {
+        let (q, qd) = self.read_joints(r);
+        let robot = &self.robots[r];
+        let l = &self.layout;
+        let bodies = &self.world.bodies;
+        let trunk = &bodies[robot.bodies[0]];
+        let base_pos = trunk.translation();
+        let base_rot = *trunk.rotation();
+        let inv = base_rot.inverse();
+        let v_origin = trunk.velocity_at_point(base_pos);
+        out.base_position = to_na(base_pos - robot.origin);
+        out.base_orientation = quat_to_na(base_rot);
+        out.projected_gravity = to_na(inv * Vector::NEG_Z);
+        out.base_lin_vel = to_na(inv * v_origin);
+        out.base_ang_vel = to_na(inv * trunk.angvel());
+        out.base_lin_vel_world = to_na(v_origin);
+        out.q = q;
+        out.qd = qd;
+        out.torques = robot.torques;
+        out.q_target = robot.q_target;
+
+        let mut mass = 0.0;
+        let mut com = Vector::ZERO;
+        for h in &robot.bodies {
+            let rb = &bodies[*h];
+            mass += rb.mass();
+            com += rb.center_of_mass() * rb.mass();
+        }
+        com /= mass;
+        out.total_mass = mass;
+        out.com_world = to_na(com - robot.origin);
+        out.com_base = to_na(inv * (com - base_pos));
+
+        for leg in 0..NUM_LEGS {
+            let calf = &bodies[robot.bodies[3 + 3 * leg]];
+            let p = calf.position().transform_point(l.foot_offset[leg]);
+            out.foot_pos_world[leg] = to_na(p - robot.origin);
+            out.foot_pos_base[leg] = to_na(inv * (p - base_pos));
+            out.foot_vel_world[leg] = to_na(calf.velocity_at_point(p));
+            out.foot_ang_vel_world[leg] = to_na(calf.angvel());
+        }
+        out.joint_limit_violations =
+            (0..NUM_JOINTS).filter(|&j| q[j] < l.soft_lower[j] || q[j] > l.soft_upper[j]).count() as u32;
+        out.foot_force = [Vector3::zeros(); NUM_LEGS];
+        out.foot_contact = [false; NUM_LEGS];
+        out.center_of_pressure = None;
+        out.body_contact = crate::state::BodyContacts::default();
+    }
+
+    /// Poses of robot `r`'s trunk and leg links (trunk, then hip, thigh, calf per leg), relative to its origin.
+    pub fn body_poses(&self, r: usize) -> [Isometry3<f32>; NUM_BODIES] {
+        let robot = &self.robots[r];
         std::array::from_fn(|i| {
-            let p = self.world.bodies[self.bodies[i]].position();
-            Isometry3::from_parts(nalgebra::Translation3::from(to_na(p.translation)), quat_to_na(p.rotation))
+            let p = self.world.bodies[robot.bodies[i]].position();
+            Isometry3::from_parts(nalgebra::Translation3::from(to_na(p.translation - robot.origin)), quat_to_na(p.rotation))
         })
     }
 
-    /// Largest separation of any impulse joint (parent anchor vs child origin), m.
-    pub fn max_joint_drift(&self) -> f32 {
+    /// Largest separation of any of robot `r`'s impulse joints (parent anchor vs child origin), m.
+    pub fn max_joint_drift(&self, r: usize) -> f32 {
+        let robot = &self.robots[r];
         (0..NUM_JOINTS)
             .map(|j| {
-                let p = self.world.bodies[self.bodies[self.parent[j]]].position();
-                let c = self.world.bodies[self.bodies[1 + j]].position();
-                (p.transform_point(self.anchor[j]) - c.translation).length()
+                let p = self.world.bodies[robot.bodies[self.layout.parent[j]]].position();
+                let c = self.world.bodies[robot.bodies[1 + j]].position();
+                (p.transform_point(self.layout.anchor[j]) - c.translation).length()
             })
             .fold(0.0, f32::max)
     }
@@ -480,7 +565,7 @@ impl Go1World {
         self.world.integration_parameters.dt
     }
 
-    /// Sets gravity (world frame), m/s² (tests use zero or free fall).
+    /// Sets gravity (world frame), m/s².
     pub fn set_gravity(&mut self, g: Vector3<f32>) {
         self.world.gravity = to_glam(&g);
     }
@@ -490,14 +575,14 @@ impl Go1World {
         self.world.remove_collider(self.ground);
     }
 
-    /// Acceleration-free read of the trunk's centre-of-mass linear velocity, world frame.
-    pub fn trunk_com_velocity(&self) -> Vector3<f32> {
-        to_na(self.world.bodies[self.bodies[0]].linvel())
+    /// Linear velocity of robot `r`'s trunk centre of mass, world frame, m/s.
+    pub fn trunk_com_velocity(&self, r: usize) -> Vector3<f32> {
+        to_na(self.world.bodies[self.robots[r].bodies[0]].linvel())
     }
 
     /// Foot-sphere radius, m.
     pub fn foot_radius(&self) -> f32 {
-        self.foot_radius
+        self.layout.foot_radius
     }
 }
 
