@@ -16,6 +16,8 @@ pub struct SimConfig {
     pub kd: f32,
     /// rapier solver iterations (substeps) per physics step: the main cost knob.
     pub solver_iterations: usize,
+    /// Gauss–Seidel sweeps inside each solver iteration (cheaper than more iterations).
+    pub pgs_iterations: usize,
     /// Warm-start joint impulses across steps (fewer iterations for the same joint stiffness).
     pub warmstart_joints: bool,
     /// Robots (envs) sharing one rapier world, so the solver can batch their joints in SIMD
@@ -46,7 +48,8 @@ impl Default for SimConfig {
             kp: 28.0,
             kd: 0.7,
             solver_iterations: 2,
-            warmstart_joints: true,
+            pgs_iterations: 2,
+            warmstart_joints: false,
             robots_per_world: 32,
             episode_seconds: 20.0,
             fall_tilt: 1.0,
@@ -89,6 +92,9 @@ impl SimConfig {
         }
         if !(1..=64).contains(&self.solver_iterations) {
             return Err(format!("sim.solver_iterations must be in 1..=64, got {}", self.solver_iterations));
+        }
+        if !(1..=16).contains(&self.pgs_iterations) {
+            return Err(format!("sim.pgs_iterations must be in 1..=16, got {}", self.pgs_iterations));
         }
         if !(1..=256).contains(&self.robots_per_world) {
             return Err(format!("sim.robots_per_world must be in 1..=256, got {}", self.robots_per_world));

@@ -93,6 +93,10 @@ struct Layout {
     foot_radius: f32,
     kinematics: [LegKinematics; NUM_LEGS],
     trunk_inertial: alam_robot::Inertial,
+    /// Mass of each body (trunk without payload), kg.
+    body_mass: [f32; NUM_BODIES],
+    /// Centre of mass of each body in its frame, m.
+    body_com: [Vector; NUM_BODIES],
 }
 
 /// One robot's handles and controller state.
@@ -181,7 +185,14 @@ impl Layout {
             foot_radius: model.legs[0].foot_radius,
             kinematics: std::array::from_fn(|leg| LegKinematics::new(model, leg)),
             trunk_inertial: model.trunk.inertial.clone(),
+            body_mass: [0.0; NUM_BODIES],
+            body_com: [Vector::ZERO; NUM_BODIES],
         };
+        let bodies = std::iter::once(&model.trunk).chain(model.legs.iter().flat_map(|leg| leg.bodies.iter()));
+        for (i, b) in bodies.enumerate() {
+            l.body_mass[i] = b.inertial.mass;
+            l.body_com[i] = to_glam(&b.inertial.com);
+        }
         for j in 0..NUM_JOINTS {
             let spec = model.joint(j);
             l.parent[j] = if j % 3 == 0 { 0 } else { j }; // the trunk, or the previous link's body
@@ -211,6 +222,7 @@ impl Go1World {
         let ip = &mut world.integration_parameters;
         ip.dt = cfg.dt;
         ip.num_solver_iterations = cfg.solver_iterations;
+        ip.num_internal_pgs_iterations = cfg.pgs_iterations;
         ip.warmstart_joints = cfg.warmstart_joints;
         ip.max_ccd_substeps = 0;
 
@@ -423,7 +435,12 @@ impl Go1World {
             let mut body_torque = [Vector::ZERO; NUM_BODIES];
             for j in 0..NUM_JOINTS {
                 let pd = self.kp * (robot.q_target[j] - q[j]) - self.kd * qd[j];
-                let tau = (robot.params.motor_strength[j] * pd).clamp(-l.effort[j], l.effort[j]);
+                let mut tau = (robot.params.motor_strength[j] * pd).clamp(-l.effort[j], l.effort[j]);
+                if !tau.is_finite() {
+                    // A NaN target or state: never let it into the shared solver.
+                    robot.faulted = true;
+                    tau = 0.0;
+                }
                 robot.torques[j] = tau;
                 let world_axis = *self.world.bodies[robot.bodies[1 + j]].rotation() * l.axis[j];
                 body_torque[1 + j] += world_axis * tau;
@@ -511,12 +528,13 @@ impl Go1World {
         out.torques = robot.torques;
         out.q_target = robot.q_target;
 
+        // From the model rather than rapier's cached mass properties, which lag a reset by a step.
         let mut mass = 0.0;
         let mut com = Vector::ZERO;
-        for h in &robot.bodies {
-            let rb = &bodies[*h];
-            mass += rb.mass();
-            com += rb.center_of_mass() * rb.mass();
+        for (i, h) in robot.bodies.iter().enumerate() {
+            let m = l.body_mass[i] + if i == 0 { robot.params.payload } else { 0.0 };
+            mass += m;
+            com += bodies[*h].position().transform_point(l.body_com[i]) * m;
         }
         com /= mass;
         out.total_mass = mass;
