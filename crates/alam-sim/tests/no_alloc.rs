@@ -15,6 +15,8 @@ use alam_sim::{BatchSim, SimConfig};
 struct Counting;
 static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+/// The counter is global: tests in this file take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
@@ -59,6 +61,7 @@ fn allocations_per_world_step(robots_per_world: usize) -> f64 {
 
 #[test]
 fn stepping_a_warm_batch_allocates_nothing_per_robot() {
+    let _turn = SERIAL.lock().unwrap();
     let small = allocations_per_world_step(2);
     let large = allocations_per_world_step(16);
     eprintln!("allocations per world step: {small} (2 robots), {large} (16 robots)");
@@ -69,6 +72,7 @@ fn stepping_a_warm_batch_allocates_nothing_per_robot() {
 
 #[test]
 fn reading_states_and_checking_resets_does_not_allocate() {
+    let _turn = SERIAL.lock().unwrap();
     let mut cfg = SimConfig::nominal();
     cfg.robots_per_world = 4;
     let mut sim = BatchSim::new(Arc::new(RobotModel::go1()), cfg.clone(), 4, 1, Some(1)).unwrap();
