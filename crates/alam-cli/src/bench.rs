@@ -128,13 +128,27 @@ pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
     } else {
         println!(
             "{} (dt {} s, decimation {}, {} solver iterations, {} robots per world, {} s per env, median of {})",
-            report.benchmark, report.dt, report.decimation, report.solver_iterations, report.robots_per_world, a.seconds, a.repeats
+            report.benchmark,
+            report.dt,
+            report.decimation,
+            report.solver_iterations,
+            report.robots_per_world,
+            a.seconds,
+            a.repeats
         );
-        println!("{:>7} {:>6} {:>14} {:>14} {:>12} {:>12}", "threads", "envs", "physics/s", "physics/s/core", "env/s", "env/s/core");
+        println!(
+            "{:>7} {:>6} {:>14} {:>14} {:>12} {:>12}",
+            "threads", "envs", "physics/s", "physics/s/core", "env/s", "env/s/core"
+        );
         for r in &report.rows {
             println!(
                 "{:>7} {:>6} {:>14.0} {:>14.0} {:>12.0} {:>12.0}",
-                r.threads, r.envs, r.physics_steps_per_s, r.physics_steps_per_s_per_core, r.env_steps_per_s, r.env_steps_per_s_per_core
+                r.threads,
+                r.envs,
+                r.physics_steps_per_s,
+                r.physics_steps_per_s_per_core,
+                r.env_steps_per_s,
+                r.env_steps_per_s_per_core
             );
         }
         if let Some(s) = report.scaling {

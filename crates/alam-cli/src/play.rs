@@ -68,7 +68,8 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     anyhow::ensure!(a.seconds > 0.0 && a.seconds.is_finite(), "--seconds must be > 0, got {}", a.seconds);
     let cfg = SimConfig::nominal();
     let model = Arc::new(model);
-    let mut sim = BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut sim =
+        BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut log = match &a.out {
         Some(path) => Some(McapLog::create(path).with_context(|| format!("--out {}", path.display()))?),
         None => None,
@@ -144,11 +145,19 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
         println!("policy {} · {} env(s) · {} s", summary.policy, summary.envs, summary.seconds);
         println!(
             "trunk height min/mean/max {:.3}/{:.3}/{:.3} m · max |roll| {:.4} rad · max |pitch| {:.4} rad",
-            summary.trunk_height_min, summary.trunk_height_mean, summary.trunk_height_max, summary.max_abs_roll, summary.max_abs_pitch
+            summary.trunk_height_min,
+            summary.trunk_height_mean,
+            summary.trunk_height_max,
+            summary.max_abs_roll,
+            summary.max_abs_pitch
         );
         println!(
             "falls {} · time-outs {} · env faults {} · mean feet in contact {:.2} · max joint drift {:.2e} m",
-            summary.falls, summary.timeouts, summary.env_faults, summary.mean_feet_in_contact, summary.max_joint_drift_m
+            summary.falls,
+            summary.timeouts,
+            summary.env_faults,
+            summary.mean_feet_in_contact,
+            summary.max_joint_drift_m
         );
     }
     Ok(())
@@ -157,10 +166,21 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
 fn summary_schema() -> serde_json::Value {
     let num = serde_json::json!({ "type": "number" });
     let fields = [
-        "envs", "seconds", "trunk_height_min", "trunk_height_mean", "trunk_height_max", "max_abs_roll", "max_abs_pitch",
-        "falls", "timeouts", "env_faults", "mean_feet_in_contact", "max_joint_drift_m",
+        "envs",
+        "seconds",
+        "trunk_height_min",
+        "trunk_height_mean",
+        "trunk_height_max",
+        "max_abs_roll",
+        "max_abs_pitch",
+        "falls",
+        "timeouts",
+        "env_faults",
+        "mean_feet_in_contact",
+        "max_joint_drift_m",
     ];
-    let mut props: serde_json::Map<String, serde_json::Value> = fields.iter().map(|f| (f.to_string(), num.clone())).collect();
+    let mut props: serde_json::Map<String, serde_json::Value> =
+        fields.iter().map(|f| (f.to_string(), num.clone())).collect();
     props.insert("policy".into(), serde_json::json!({ "type": "string" }));
     serde_json::json!({ "title": "alam.PlaySummary", "type": "object", "properties": props })
 }

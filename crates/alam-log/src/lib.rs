@@ -12,8 +12,8 @@ use std::sync::Arc;
 
 use alam_robot::{RobotModel, Shape};
 use foxglove::messages::{
-    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose, Quaternion,
-    SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapWriter, McapWriterHandle, RawChannel, Schema};
 use nalgebra::Isometry3;
@@ -125,7 +125,11 @@ impl McapLog {
                         }),
                         Shape::Sphere { radius } => e.spheres.push(SpherePrimitive {
                             pose: Some(pose(&c.origin)),
-                            size: Some(Vector3 { x: 2.0 * *radius as f64, y: 2.0 * *radius as f64, z: 2.0 * *radius as f64 }),
+                            size: Some(Vector3 {
+                                x: 2.0 * *radius as f64,
+                                y: 2.0 * *radius as f64,
+                                z: 2.0 * *radius as f64,
+                            }),
                             color: Some(Color { r: 0.1, g: 0.1, b: 0.1, a: 1.0 }),
                         }),
                         Shape::Capsule { radius, half_length } => {
@@ -212,9 +216,7 @@ impl McapLog {
     pub fn finish(self) -> Result<PathBuf, LogError> {
         let Self { handle, partial, path, .. } = self;
         let writer = handle.close().map_err(|source| LogError::Mcap { path: partial.clone(), source })?;
-        let file = writer
-            .into_inner()
-            .map_err(|e| LogError::Io { path: partial.clone(), source: e.into_error() })?;
+        let file = writer.into_inner().map_err(|e| LogError::Io { path: partial.clone(), source: e.into_error() })?;
         file.sync_all().map_err(|source| LogError::Io { path: partial.clone(), source })?;
         std::fs::rename(&partial, &path).map_err(|source| LogError::Io { path: path.clone(), source })?;
         Ok(path)

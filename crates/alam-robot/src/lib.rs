@@ -8,9 +8,7 @@ mod kinematics;
 mod model;
 
 pub use kinematics::LegKinematics;
-pub use model::{
-    CollisionShape, Inertial, JointSpec, Leg, LinkBody, ModelError, RobotModel, Shape,
-};
+pub use model::{CollisionShape, Inertial, JointSpec, Leg, LinkBody, ModelError, RobotModel, Shape};
 
 /// The robot's URDF as shipped in `assets/go1.urdf`, embedded so the binary runs anywhere.
 pub const GO1_URDF: &str = include_str!("../../../assets/go1.urdf");

@@ -71,12 +71,23 @@ impl Inertial {
 /// A collision primitive.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
-    /// Box with these half extents.
-    Cuboid { half_extents: Vector3<f32> },
+    /// Box.
+    Cuboid {
+        /// Half the box's size along each axis, m.
+        half_extents: Vector3<f32>,
+    },
     /// Sphere.
-    Sphere { radius: f32 },
-    /// Capsule along the local z axis; `half_length` of the cylinder part.
-    Capsule { radius: f32, half_length: f32 },
+    Sphere {
+        /// Radius, m.
+        radius: f32,
+    },
+    /// Capsule along the local z axis.
+    Capsule {
+        /// Radius, m.
+        radius: f32,
+        /// Half the length of the cylinder part, m.
+        half_length: f32,
+    },
 }
 
 /// A collision primitive placed in a link frame.
@@ -171,9 +182,15 @@ fn link_inertial(link: &urdf_rs::Link) -> Result<Inertial, ModelError> {
     }
     let t = &i.inertia;
     let m = Matrix3::new(
-        t.ixx as f32, t.ixy as f32, t.ixz as f32, //
-        t.ixy as f32, t.iyy as f32, t.iyz as f32, //
-        t.ixz as f32, t.iyz as f32, t.izz as f32,
+        t.ixx as f32,
+        t.ixy as f32,
+        t.ixz as f32, //
+        t.ixy as f32,
+        t.iyy as f32,
+        t.iyz as f32, //
+        t.ixz as f32,
+        t.iyz as f32,
+        t.izz as f32,
     );
     if m.iter().any(|x| !x.is_finite()) {
         return Err(bad_link(&link.name, "inertia must be finite"));
@@ -237,7 +254,8 @@ impl RobotModel {
             let axis = Unit::try_new(axis, 1e-6).ok_or_else(|| bad("axis must be non-zero".into()))?;
             let l = &j.limit;
             let (lower, upper, effort, velocity) = (l.lower as f32, l.upper as f32, l.effort as f32, l.velocity as f32);
-            if !(lower < upper) || !(effort > 0.0) || !(velocity > 0.0) {
+            let valid = lower < upper && effort > 0.0 && velocity > 0.0; // false for NaN too
+            if !valid {
                 return Err(bad(format!(
                     "limit needs lower < upper and effort, velocity > 0; got lower {lower}, upper {upper}, effort {effort}, velocity {velocity}"
                 )));
@@ -295,8 +313,7 @@ impl RobotModel {
 
     /// Total mass of all bodies, kg.
     pub fn total_mass(&self) -> f32 {
-        self.trunk.inertial.mass
-            + self.legs.iter().flat_map(|l| l.bodies.iter()).map(|b| b.inertial.mass).sum::<f32>()
+        self.trunk.inertial.mass + self.legs.iter().flat_map(|l| l.bodies.iter()).map(|b| b.inertial.mass).sum::<f32>()
     }
 
     /// Joint `j` (0..12, leg order) of the model.
@@ -314,7 +331,8 @@ fn merge_fixed_children(
     let mut stack = vec![(body.name.clone(), Isometry3::identity())];
     while let Some((parent, parent_pose)) = stack.pop() {
         for j in robot.joints.iter().filter(|j| j.parent.link == parent && j.joint_type == urdf_rs::JointType::Fixed) {
-            let child = links.get(j.child.link.as_str()).ok_or_else(|| ModelError::MissingLink(j.child.link.clone()))?;
+            let child =
+                links.get(j.child.link.as_str()).ok_or_else(|| ModelError::MissingLink(j.child.link.clone()))?;
             let child_pose = parent_pose * pose(&j.origin);
             let inertial = link_inertial(child)?;
             body.inertial.absorb(&inertial, &child_pose);

@@ -1,3 +1,5 @@
+//! The Go1 model parsed from the URDF: masses, kinematics, order, and the error paths.
+
 use alam_robot::{GO1_URDF, JOINT_NAMES, LEG_NAMES, LegKinematics, ModelError, RobotModel};
 use nalgebra::Vector3;
 

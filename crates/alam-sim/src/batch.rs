@@ -114,11 +114,7 @@ impl BatchSim {
                         world: Go1World::new(&model, &cfg, n),
                         states: vec![RobotState::default(); n],
                         envs: (0..n)
-                            .map(|r| Env {
-                                rng: env_rng(seed, first + r),
-                                step: 0,
-                                outcome: Outcome::Running,
-                            })
+                            .map(|r| Env { rng: env_rng(seed, first + r), step: 0, outcome: Outcome::Running })
                             .collect(),
                     };
                     group.reset(&cfg, |_| true);
@@ -208,12 +204,8 @@ impl BatchSim {
     /// Resets, in place, every env whose episode ended; returns how many were reset.
     pub fn reset_done(&mut self) -> usize {
         let cfg = &self.cfg;
-        self.pool.install(|| {
-            self.groups
-                .par_iter_mut()
-                .map(|group| group.reset(cfg, |env| env.outcome.is_done()))
-                .sum()
-        })
+        self.pool
+            .install(|| self.groups.par_iter_mut().map(|group| group.reset(cfg, |env| env.outcome.is_done())).sum())
     }
 
     /// Resets every env (a new episode for all).
@@ -236,8 +228,7 @@ impl Group {
         self.world.read_states(&mut self.states);
         for (r, env) in self.envs.iter_mut().enumerate() {
             env.step += 1;
-            env.outcome =
-                if self.world.faulted(r) { Outcome::Fault } else { classify(&self.states[r], env.step, cfg) };
+            env.outcome = if self.world.faulted(r) { Outcome::Fault } else { classify(&self.states[r], env.step, cfg) };
         }
     }
 

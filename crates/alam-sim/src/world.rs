@@ -158,7 +158,15 @@ fn mass_properties(i: &alam_robot::Inertial, extra_mass: f32) -> MassProperties 
     let m = i.inertia;
     let scale = (i.mass + extra_mass) / i.mass;
     let mat = Matrix::from_cols_array(&[
-        m[(0, 0)], m[(1, 0)], m[(2, 0)], m[(0, 1)], m[(1, 1)], m[(2, 1)], m[(0, 2)], m[(1, 2)], m[(2, 2)],
+        m[(0, 0)],
+        m[(1, 0)],
+        m[(2, 0)],
+        m[(0, 1)],
+        m[(1, 1)],
+        m[(2, 1)],
+        m[(0, 2)],
+        m[(1, 2)],
+        m[(2, 2)],
     ]) * scale;
     MassProperties::with_inertia_matrix(to_glam(&i.com), i.mass + extra_mass, mat)
 }
@@ -562,7 +570,10 @@ impl Go1World {
         let robot = &self.robots[r];
         std::array::from_fn(|i| {
             let p = self.world.bodies[robot.bodies[i]].position();
-            Isometry3::from_parts(nalgebra::Translation3::from(to_na(p.translation - robot.origin)), quat_to_na(p.rotation))
+            Isometry3::from_parts(
+                nalgebra::Translation3::from(to_na(p.translation - robot.origin)),
+                quat_to_na(p.rotation),
+            )
         })
     }
 

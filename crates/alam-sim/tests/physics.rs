@@ -206,9 +206,8 @@ fn a_non_finite_state_is_a_fault_and_the_env_recovers() {
 }
 
 fn run_batch(threads: usize) -> Vec<RobotState> {
-    let mut cfg = SimConfig::default(); // full randomisation
-    cfg.robots_per_world = 8;
-    cfg.episode_seconds = 0.6; // some resets inside the run
+    // Full randomisation, and some resets inside the run.
+    let cfg = SimConfig { robots_per_world: 8, episode_seconds: 0.6, ..SimConfig::default() };
     let envs = 21; // three worlds, the last one partial
     let mut sim = BatchSim::new(model(), cfg.clone(), envs, 42, Some(threads)).unwrap();
     let dt = cfg.dt * cfg.decimation as f32;

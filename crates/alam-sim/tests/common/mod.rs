@@ -4,7 +4,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-
 struct Counting;
 pub static COUNTING: AtomicBool = AtomicBool::new(false);
 pub static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);

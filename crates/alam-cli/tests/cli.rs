@@ -1,0 +1,111 @@
+//! The `alam` binary end to end: outputs, files and error paths.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn alam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_alam")).args(args).output().expect("runs alam")
+}
+
+fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures").join(name).display().to_string()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("alam-cli-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A clean failure: non-zero exit, one `error:` line naming `needle`, no panic.
+fn assert_clean_error(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
+    assert!(stderr.starts_with("error:"), "stderr: {stderr}");
+    assert!(stderr.contains(needle), "stderr should name {needle:?}: {stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "stderr: {stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+}
+
+#[test]
+fn play_zero_policy_stands_and_prints_a_json_summary() {
+    let out = alam(&["play", "--policy", "zero", "--seconds", "2", "--envs", "2", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["falls"], 0);
+    assert_eq!(v["envs"], 2);
+    let h = v["trunk_height_mean"].as_f64().unwrap();
+    assert!((0.26..0.34).contains(&h), "{v}");
+    assert!(v["mean_feet_in_contact"].as_f64().unwrap() > 3.5, "{v}");
+    assert!(v["max_joint_drift_m"].as_f64().unwrap() < 1e-2, "{v}");
+}
+
+#[test]
+fn play_writes_an_mcap_scene_that_reads_back() {
+    let dir = scratch("mcap");
+    let path = dir.join("run.mcap");
+    let out = alam(&["play", "--seconds", "0.5", "--envs", "2", "--out", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!dir.join("run.mcap.partial").exists(), "the partial file was renamed");
+    let bytes = std::fs::read(&path).unwrap();
+    let mut counts = std::collections::BTreeMap::<String, (String, usize)>::new();
+    for msg in mcap::MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        let schema = msg.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        counts.entry(msg.channel.topic.clone()).or_insert((schema, 0)).1 += 1;
+    }
+    // 0.5 s at 50 Hz = 25 policy steps × 2 envs of link frames, plus the env origins.
+    assert_eq!(counts["/tf"], ("foxglove.FrameTransforms".to_string(), 25 * 2 + 1));
+    assert_eq!(counts["/robot/scene"], ("foxglove.SceneUpdate".to_string(), 1));
+    assert_eq!(counts["/summary"], ("summary".to_string(), 1));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn play_with_an_unwritable_out_path_is_a_clean_error() {
+    let dir = scratch("badout");
+    let path = dir.join("missing-dir").join("run.mcap");
+    let out = alam(&["play", "--seconds", "0.1", "--out", path.to_str().unwrap()]);
+    assert_clean_error(&out, "--out");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_malformed_urdf_is_a_clean_error() {
+    let path = fixture("malformed.urdf");
+    let out = alam(&["--urdf", &path, "play", "--seconds", "0.1"]);
+    assert_clean_error(&out, "malformed URDF");
+    assert_clean_error(&out, "malformed.urdf");
+}
+
+#[test]
+fn a_urdf_missing_a_joint_names_it() {
+    let out = alam(&["--urdf", &fixture("missing_calf_joint.urdf"), "play", "--seconds", "0.1"]);
+    assert_clean_error(&out, "RL_calf_joint");
+}
+
+#[test]
+fn a_missing_urdf_file_is_a_clean_error() {
+    let out = alam(&["--urdf", "/nonexistent/go1.urdf", "play"]);
+    assert_clean_error(&out, "/nonexistent/go1.urdf");
+}
+
+#[test]
+fn bad_flags_are_clean_errors() {
+    assert_clean_error(&alam(&["bench", "sim", "--envs", "0"]), "--envs");
+    assert_clean_error(&alam(&["play", "--seconds=-1"]), "--seconds");
+    assert_clean_error(&alam(&["bench", "sim", "--threads", "0"]), "--threads");
+}
+
+#[test]
+fn bench_sim_prints_one_json_object() {
+    let out =
+        alam(&["bench", "sim", "--envs", "4", "--seconds", "0.1", "--repeats", "1", "--threads", "1,2", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows[0]["physics_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["scaling"].as_f64().is_some());
+}
