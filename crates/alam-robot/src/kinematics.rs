@@ -35,4 +35,50 @@ impl LegKinematics {
     pub fn hip_position(&self) -> Vector3<f32> {
         self.joints[0].origin.translation.vector
     }
+
+    /// Lateral offset of the thigh joint from the hip joint (+ left, − right), m.
+    fn thigh_offset(&self) -> f32 {
+        self.joints[1].origin.translation.vector.y
+    }
+
+    /// Thigh and calf lengths (knee and foot below their joints), m.
+    fn link_lengths(&self) -> (f32, f32) {
+        (-self.joints[2].origin.translation.vector.z, -self.foot_offset.z)
+    }
+
+    /// Radius of the leg's reachability sphere about the hip joint: the foot's distance from
+    /// the hip with the leg straight (paper §3.3).
+    pub fn max_reach(&self) -> f32 {
+        let (l1, l2) = self.link_lengths();
+        (self.thigh_offset().powi(2) + (l1 + l2).powi(2)).sqrt()
+    }
+
+    /// Analytic inverse kinematics: joint angles (knee bent backwards, calf < 0) that put the
+    /// foot at `foot` (trunk frame), or the nearest reachable point along the same direction.
+    ///
+    /// Exact for the Go1's chain: hip about x, thigh offset sideways, thigh and calf about y,
+    /// hanging straight down at zero angles.
+    pub fn inverse_kinematics(&self, foot: Vector3<f32>) -> [f32; 3] {
+        let d = self.thigh_offset();
+        let (l1, l2) = self.link_lengths();
+        let p = foot - self.hip_position();
+        // Sideways plane: (y, z) = R_x(q1)·(d, Z) with Z ≤ 0 the leg's length in its own plane.
+        let yz2 = p.y * p.y + p.z * p.z;
+        let z_leg = -(yz2 - d * d).max(1e-8).sqrt();
+        let q1 = p.z.atan2(p.y) - z_leg.atan2(d);
+        // Sagittal plane: a two-link arm from the thigh joint to (x, Z).
+        let (x, z) = (p.x, z_leg);
+        let r = (x * x + z * z).sqrt().clamp(1e-6, l1 + l2 - 1e-6).max((l1 - l2).abs() + 1e-6);
+        let cos_knee = ((r * r - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
+        let q3 = -cos_knee.acos();
+        let phi = (-x).atan2(-z);
+        let q2 = phi - (l2 * q3.sin()).atan2(l1 + l2 * q3.cos());
+        [wrap(q1), q2, q3]
+    }
+}
+
+/// Wraps an angle into (−π, π].
+fn wrap(a: f32) -> f32 {
+    use std::f32::consts::{PI, TAU};
+    a - TAU * ((a + PI) / TAU).floor()
 }

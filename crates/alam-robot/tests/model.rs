@@ -115,3 +115,29 @@ fn fixed_child_inertia_uses_the_parallel_axis_theorem() {
     let ixx = b.inertia[(0, 0)] + b.mass * (d_b.y * d_b.y + d_b.z * d_b.z) + (d_f.y * d_f.y + d_f.z * d_f.z);
     assert!((h.inertia[(0, 0)] - ixx).abs() < 1e-5, "{} vs {ixx}", h.inertia[(0, 0)]);
 }
+
+#[test]
+fn inverse_kinematics_inverts_forward_kinematics_in_the_workspace() {
+    let model = RobotModel::go1();
+    for leg in 0..4 {
+        let kin = LegKinematics::new(&model, leg);
+        for &q in &[[0.0, 0.8, -1.5], [0.3, 0.2, -1.0], [-0.4, 1.3, -2.2], [0.1, -0.5, -1.2]] {
+            let p = kin.foot_position(q);
+            let back = kin.inverse_kinematics(p);
+            let p2 = kin.foot_position(back);
+            assert!((p - p2).norm() < 1e-4, "leg {leg} q {q:?}: {p:?} → {back:?} → {p2:?}");
+        }
+    }
+}
+
+#[test]
+fn an_unreachable_point_is_approached_along_its_direction() {
+    let model = RobotModel::go1();
+    let kin = LegKinematics::new(&model, 0);
+    let far = kin.hip_position() + Vector3::new(0.3, -0.1, -0.8);
+    let q = kin.inverse_kinematics(far);
+    let p = kin.foot_position(q);
+    assert!(((p - kin.hip_position()).norm() - kin.max_reach()).abs() < 0.01, "{p:?}");
+    // Reach = sqrt(0.08² + 0.426²).
+    assert!((kin.max_reach() - (0.08f32 * 0.08 + 0.426 * 0.426).sqrt()).abs() < 1e-5);
+}

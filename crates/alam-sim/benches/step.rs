@@ -1,5 +1,5 @@
 //! `cargo bench -p alam-sim`: one policy step (4 physics steps and the state read-out) of a
-//! world holding one robot, and of one holding 32 (the default seating), on the calling thread.
+//! world holding one robot, and of one holding 64 (the default seating), on the calling thread.
 
 use alam_robot::{RobotModel, default_joint_pose};
 use alam_sim::{Go1World, RobotState, SimConfig};
@@ -8,7 +8,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 fn bench_step(c: &mut Criterion) {
     let model = RobotModel::go1();
     let mut group = c.benchmark_group("policy_step");
-    for robots in [1usize, 32] {
+    for robots in [1usize, 64] {
         let cfg = SimConfig::nominal();
         let mut world = Go1World::new(&model, &cfg, robots);
         let mut states = vec![RobotState::default(); robots];

@@ -50,7 +50,7 @@ impl Default for SimConfig {
             solver_iterations: 2,
             pgs_iterations: 2,
             warmstart_joints: false,
-            robots_per_world: 32,
+            robots_per_world: 64,
             episode_seconds: 20.0,
             fall_tilt: 1.0,
             fall_on_trunk_contact: true,

@@ -237,6 +237,8 @@ impl Go1World {
         // Robot colliders touch only the ground (group 2); the ground touches the robots (group 1).
         let robot_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let ground_groups = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+        // A half-space, not a slab: parry's sphere– and capsule–half-space contacts allocate
+        // nothing, while its generic box contacts allocate per contact per step (measured).
         let ground = world.colliders.insert(
             ColliderBuilder::new(SharedShape::halfspace(Vector::Z))
                 .collision_groups(ground_groups)

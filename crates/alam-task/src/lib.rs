@@ -1,0 +1,6 @@
+//! The paper's two MDPs on the Go1 simulator (§3.1–3.3, Tables 1–3): the locomotion task and
+//! the manipulation & base-command task. Reward terms are pure functions of the simulator's
+//! state read-out, each a small named function with its weight in config.
+
+pub mod geometry;
+pub mod obs;
