@@ -2,5 +2,16 @@
 //! the manipulation & base-command task. Reward terms are pure functions of the simulator's
 //! state read-out, each a small named function with its weight in config.
 
+pub mod actions;
+pub mod config;
+pub mod env;
 pub mod geometry;
+pub mod goals;
+pub mod legs;
 pub mod obs;
+pub mod rewards;
+pub mod scripted;
+
+pub use config::TaskConfig;
+pub use env::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, StepOutput, TaskError};
+pub use obs::ObsLayout;

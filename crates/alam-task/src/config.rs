@@ -1,0 +1,103 @@
+//! Task settings: everything of §3 that is a number, with the paper's defaults.
+
+use alam_sim::SimConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::actions::CommandRanges;
+use crate::goals::GoalSampling;
+use crate::legs::LegSelection;
+use crate::rewards::{Balance, RewardConstants, RewardWeights};
+use crate::scripted::ScriptedLegConfig;
+
+/// Settings of both tasks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskConfig {
+    /// The simulator.
+    pub sim: SimConfig,
+    /// Action scale α (legged_gym: 0.25).
+    pub action_scale: f32,
+    /// Observation noise multiplier (1 in training, 0 in eval).
+    pub obs_noise: f32,
+    /// Balance reward variant: "cof" (ALaM), "cop", "vhip" (FT-net), "none" (Naive).
+    pub balance: Balance,
+    /// Manipulation-leg choice: "nearest" (ALaM) or { fixed = "FR" } (Pedipulate).
+    pub leg_selection: LegSelection,
+    /// How much nearer (m) another hip must be to take the manipulation role over.
+    pub leg_hysteresis: f32,
+    /// Locomotion training: probability that all four legs walk in an episode.
+    pub p_all_locomotion: f32,
+    /// Locomotion training: base command ranges.
+    pub commands: CommandRanges,
+    /// Locomotion training: a new base command every this many seconds.
+    pub command_resample_seconds: f32,
+    /// Locomotion training: the scripted manipulation leg.
+    pub scripted_leg: ScriptedLegConfig,
+    /// Manipulation training: goal sampling.
+    pub goals: GoalSampling,
+    /// σ's and thresholds of the reward terms.
+    pub reward_constants: RewardConstants,
+    /// Multiply every weighted term by the policy step (legged_gym's convention).
+    pub scale_rewards_by_dt: bool,
+    /// Clip the summed reward at zero from below (legged_gym's `only_positive_rewards`).
+    pub only_positive_rewards: bool,
+    /// Weight overrides of the locomotion terms.
+    pub locomotion_rewards: RewardWeights,
+    /// Weight overrides of the manipulation & base-command terms.
+    pub manipulation_rewards: RewardWeights,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        Self {
+            sim: SimConfig::default(),
+            action_scale: 0.25,
+            obs_noise: 1.0,
+            balance: Balance::Cof,
+            leg_selection: LegSelection::Nearest,
+            leg_hysteresis: 0.05,
+            p_all_locomotion: 0.2,
+            commands: CommandRanges::default(),
+            command_resample_seconds: 10.0,
+            scripted_leg: ScriptedLegConfig::default(),
+            goals: GoalSampling::default(),
+            reward_constants: RewardConstants::default(),
+            scale_rewards_by_dt: true,
+            only_positive_rewards: false,
+            locomotion_rewards: RewardWeights::default(),
+            manipulation_rewards: RewardWeights::default(),
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Checks ranges; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.sim.validate()?;
+        let pos =
+            |k: &str, v: f32| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{k} must be > 0, got {v}")) };
+        pos("action_scale", self.action_scale)?;
+        pos("command_resample_seconds", self.command_resample_seconds)?;
+        pos("goals.max_distance", self.goals.max_distance)?;
+        pos("goals.resample_seconds", self.goals.resample_seconds)?;
+        if !(self.obs_noise >= 0.0) {
+            return Err(format!("obs_noise must be ≥ 0, got {}", self.obs_noise));
+        }
+        if !(0.0..=1.0).contains(&self.p_all_locomotion) {
+            return Err(format!("p_all_locomotion must be in [0, 1], got {}", self.p_all_locomotion));
+        }
+        if !(self.leg_hysteresis >= 0.0) {
+            return Err(format!("leg_hysteresis must be ≥ 0, got {}", self.leg_hysteresis));
+        }
+        let k = &self.reward_constants;
+        for (name, v) in [("sigma1", k.sigma1), ("sigma2", k.sigma2), ("sigma_g", k.sigma_g), ("sigma_a", k.sigma_a)] {
+            pos(&format!("reward_constants.{name}"), v)?;
+        }
+        Ok(())
+    }
+
+    /// Policy step, s.
+    pub fn policy_dt(&self) -> f32 {
+        self.sim.dt * self.sim.decimation as f32
+    }
+}

@@ -1,0 +1,719 @@
+//! The two batched MDPs on top of [`BatchSim`]: [`LocomotionTask`] (stage 1–2: the locomotion
+//! policy walks on the legs ℓ marks while a scripted leg moves) and [`ManipulationTask`]
+//! (stage 3: the manipulation & base-command policy drives the manipulation leg and commands
+//! a locomotion policy given by the caller).
+//!
+//! Per step: actions → PD targets → physics → rewards (on the pre-reset state) → resets of
+//! finished envs → observations. Per-env work runs on the simulator's rayon pool; every env
+//! has its own random stream, so results do not depend on the thread count.
+
+use std::sync::Arc;
+
+use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, default_joint_pose};
+use alam_sim::{BatchSim, Outcome, RobotState};
+use nalgebra::{Vector2, Vector3};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rayon::prelude::*;
+
+use crate::actions::{compose_targets, manipulation_targets, select_locomotion_action};
+use crate::config::TaskConfig;
+use crate::geometry::{LegStates, ReachSphere};
+use crate::legs::{LegSelector, leg_states, sample_manipulation_leg};
+use crate::obs::{ObsLayout, ObsWriter};
+use crate::rewards::{self, GoalInput, RewardInput, RewardSet};
+use crate::scripted::ScriptedLeg;
+
+/// Errors building a task.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    /// A setting is out of range or names an unknown term.
+    #[error("invalid config: {0}")]
+    Config(String),
+    /// The simulator refused.
+    #[error(transparent)]
+    Sim(#[from] alam_sim::SimError),
+}
+
+/// What one batched step produced, per env.
+#[derive(Clone, Debug, Default)]
+pub struct StepOutput {
+    /// Summed reward.
+    pub reward: Vec<f32>,
+    /// The episode ended (fall, time-out or fault); the env has been reset.
+    pub done: Vec<bool>,
+    /// The end was a time-out or an env fault (PPO bootstraps the value there).
+    pub timeout: Vec<bool>,
+    /// The end was a fall.
+    pub fell: Vec<bool>,
+    /// Weighted value of each term, env-major (`num_envs × num_terms`).
+    pub terms: Vec<f32>,
+}
+
+impl StepOutput {
+    fn new(n: usize, terms: usize) -> Self {
+        Self {
+            reward: vec![0.0; n],
+            done: vec![false; n],
+            timeout: vec![false; n],
+            fell: vec![false; n],
+            terms: vec![0.0; n * terms],
+        }
+    }
+}
+
+/// The motion history every reward term may need.
+#[derive(Clone, Debug)]
+struct History<const A: usize> {
+    /// The policy's (masked) action now, one and two steps back.
+    actions: [[f32; A]; 3],
+    prev_qd: [f32; NUM_JOINTS],
+    prev_base_vel: (Vector3<f32>, Vector3<f32>),
+    prev_vhip: [f32; 2],
+    feet_air_time: [f32; NUM_LEGS],
+    prev_contact: [bool; NUM_LEGS],
+}
+
+impl<const A: usize> History<A> {
+    fn new(s: &RobotState) -> Self {
+        let vhip = rewards::vhip_angle_of(s);
+        Self {
+            actions: [[0.0; A]; 3],
+            prev_qd: s.qd,
+            prev_base_vel: (s.base_lin_vel, s.base_ang_vel),
+            prev_vhip: [vhip; 2],
+            feet_air_time: [0.0; NUM_LEGS],
+            prev_contact: s.foot_contact,
+        }
+    }
+
+    fn push_action(&mut self, a: [f32; A]) {
+        self.actions = [a, self.actions[0], self.actions[1]];
+    }
+
+    /// Feet air time bookkeeping (legged_gym): returns the feet that touched down this step.
+    fn touchdowns(&mut self, s: &RobotState, dt: f32) -> [bool; NUM_LEGS] {
+        let mut first = [false; NUM_LEGS];
+        for l in 0..NUM_LEGS {
+            self.feet_air_time[l] += dt;
+            first[l] = s.foot_contact[l] && !self.prev_contact[l];
+        }
+        first
+    }
+
+    /// After the reward: remember this step's state for the next one.
+    fn advance(&mut self, s: &RobotState) {
+        self.prev_qd = s.qd;
+        self.prev_base_vel = (s.base_lin_vel, s.base_ang_vel);
+        self.prev_vhip = [rewards::vhip_angle_of(s), self.prev_vhip[0]];
+        for l in 0..NUM_LEGS {
+            if s.foot_contact[l] {
+                self.feet_air_time[l] = 0.0;
+            }
+        }
+        self.prev_contact = s.foot_contact;
+    }
+}
+
+/// Velocity of the centroid of locomotion feet in the base frame (Table 1's v_cof).
+pub fn cof_velocity(s: &RobotState, legs: &LegStates) -> Vector3<f32> {
+    let n = legs.iter().filter(|&&l| l).count().max(1) as f32;
+    let v: Vector3<f32> = (0..NUM_LEGS).filter(|&l| legs[l]).map(|l| s.foot_vel_world[l]).sum::<Vector3<f32>>() / n;
+    s.base_orientation.inverse() * v
+}
+
+fn uniform_pm1(rng: &mut StdRng) -> f32 {
+    rng.random_range(-1.0..1.0)
+}
+
+/// Writes the proprioceptive blocks (Table 1) through `w`.
+fn write_proprioception(w: &mut ObsWriter, s: &RobotState, q_init: &[f32; NUM_JOINTS], rng: &mut StdRng) {
+    let mut u = || uniform_pm1(rng);
+    w.put("projected_gravity", s.projected_gravity.as_slice(), &mut u);
+    w.put("base_ang_vel", s.base_ang_vel.as_slice(), &mut u);
+    let q: [f32; NUM_JOINTS] = std::array::from_fn(|j| s.q[j] - q_init[j]);
+    w.put("joint_pos", &q, &mut u);
+    w.put("joint_vel", &s.qd, &mut u);
+    let b: [f32; NUM_LEGS] = std::array::from_fn(|l| if s.foot_contact[l] { 1.0 } else { 0.0 });
+    w.put("foot_contact", &b, &mut u);
+    let r: [f32; 12] = std::array::from_fn(|k| s.foot_pos_base[k / 3][k % 3]);
+    w.put("foot_pos_base", &r, &mut u);
+}
+
+fn leg_state_values(legs: &LegStates) -> [f32; NUM_LEGS] {
+    std::array::from_fn(|l| if legs[l] { 1.0 } else { 0.0 })
+}
+
+/// Writes the privileged blocks: v_cof, p_com,B, R.
+fn write_privileged(out: &mut [f32], layout: &ObsLayout, s: &RobotState, legs: &LegStates, r: [f32; 14]) {
+    let mut w = ObsWriter::new(layout, out, 0.0);
+    let mut none = || 0.0;
+    w.put("cof_velocity", cof_velocity(s, legs).as_slice(), &mut none);
+    w.put("com_base", s.com_base.as_slice(), &mut none);
+    w.put("payload", &r[0..1], &mut none);
+    w.put("friction", &r[1..2], &mut none);
+    w.put("motor_strength", &r[2..14], &mut none);
+    w.finish();
+}
+
+fn build_reward_set(
+    cfg: &TaskConfig,
+    terms: Vec<rewards::Term>,
+    weights: &crate::rewards::RewardWeights,
+    key: &str,
+) -> Result<RewardSet, TaskError> {
+    let scale = cfg.scale_rewards_by_dt.then(|| cfg.policy_dt());
+    RewardSet::new(terms, &weights.weights, scale, cfg.only_positive_rewards, key).map_err(TaskError::Config)
+}
+
+fn env_seed(seed: u64, i: usize) -> u64 {
+    // Distinct from the simulator's streams (which use the same seed).
+    seed.wrapping_mul(0xD134_2543_DE82_EF95).wrapping_add(0xA076_1D64_78BD_642F ^ i as u64)
+}
+
+// ======================= Locomotion =======================
+
+/// One env of the locomotion task.
+#[derive(Debug)]
+struct LocoEnv {
+    rng: StdRng,
+    manipulation_leg: Option<usize>,
+    legs: LegStates,
+    command: [f32; 3],
+    command_timer: f32,
+    scripted: Option<ScriptedLeg>,
+    history: History<NUM_JOINTS>,
+}
+
+/// The locomotion MDP (§3.2): observations of [`ObsLayout::locomotion`], privileged
+/// observations of [`ObsLayout::privileged`], 12 actions, Table 2's rewards.
+pub struct LocomotionTask {
+    sim: BatchSim,
+    envs: Vec<LocoEnv>,
+    cfg: TaskConfig,
+    layout: ObsLayout,
+    privileged: ObsLayout,
+    rewards: RewardSet,
+    kinematics: [LegKinematics; NUM_LEGS],
+    q_init: [f32; NUM_JOINTS],
+    targets: Vec<[f32; NUM_JOINTS]>,
+    out: StepOutput,
+}
+
+impl LocomotionTask {
+    /// Builds `num_envs` envs.
+    pub fn new(
+        model: Arc<RobotModel>,
+        cfg: TaskConfig,
+        num_envs: usize,
+        seed: u64,
+        threads: Option<usize>,
+    ) -> Result<Self, TaskError> {
+        cfg.validate().map_err(TaskError::Config)?;
+        let rewards = build_reward_set(
+            &cfg,
+            rewards::locomotion_terms(cfg.balance),
+            &cfg.locomotion_rewards,
+            "locomotion_rewards.weights",
+        )?;
+        let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
+        let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
+        let envs = (0..num_envs)
+            .map(|i| LocoEnv {
+                rng: StdRng::seed_from_u64(env_seed(seed, i)),
+                manipulation_leg: None,
+                legs: [true; NUM_LEGS],
+                command: [0.0; 3],
+                command_timer: 0.0,
+                scripted: None,
+                history: History::new(sim.state(i)),
+            })
+            .collect();
+        let n_terms = rewards.len();
+        let mut task = Self {
+            sim,
+            envs,
+            layout: ObsLayout::locomotion(),
+            privileged: ObsLayout::privileged(),
+            rewards,
+            kinematics,
+            q_init: default_joint_pose(),
+            targets: vec![default_joint_pose(); num_envs],
+            out: StepOutput::new(num_envs, n_terms),
+            cfg,
+        };
+        for i in 0..num_envs {
+            task.begin_episode(i);
+        }
+        Ok(task)
+    }
+
+    fn begin_episode(&mut self, i: usize) {
+        begin_loco_episode(&mut self.envs[i], self.sim.state(i), &self.cfg);
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// The observation layout.
+    pub fn layout(&self) -> &ObsLayout {
+        &self.layout
+    }
+
+    /// The privileged observation layout.
+    pub fn privileged_layout(&self) -> &ObsLayout {
+        &self.privileged
+    }
+
+    /// Reward term names, in the order of [`StepOutput::terms`].
+    pub fn term_names(&self) -> Vec<&'static str> {
+        self.rewards.names().collect()
+    }
+
+    /// The simulator underneath (read-only).
+    pub fn sim(&self) -> &BatchSim {
+        &self.sim
+    }
+
+    /// Leg states ℓ of env `i`.
+    pub fn leg_states(&self, i: usize) -> LegStates {
+        self.envs[i].legs
+    }
+
+    /// Per-env action masks (1 for the locomotion legs' joints), env-major `num_envs × 12`.
+    pub fn action_masks(&self, out: &mut [f32]) {
+        for (i, e) in self.envs.iter().enumerate() {
+            out[i * NUM_JOINTS..(i + 1) * NUM_JOINTS].copy_from_slice(&crate::actions::joint_mask(&e.legs));
+        }
+    }
+
+    /// Writes every env's observation (`num_envs × layout.size()`) and privileged observation.
+    pub fn observe(&mut self, obs: &mut [f32], privileged: &mut [f32]) {
+        let (n, d, p) = (self.envs.len(), self.layout.size(), self.privileged.size());
+        assert_eq!(obs.len(), n * d, "observation buffer");
+        assert_eq!(privileged.len(), n * p, "privileged buffer");
+        let Self { sim, envs, layout, privileged: priv_layout, cfg, q_init, .. } = self;
+        let sim = &*sim;
+        sim.pool().install(|| {
+            envs.par_iter_mut().zip(obs.par_chunks_mut(d)).zip(privileged.par_chunks_mut(p)).enumerate().for_each(
+                |(i, ((e, o), po))| {
+                    let s = sim.state(i);
+                    let mut w = ObsWriter::new(layout, o, cfg.obs_noise);
+                    write_proprioception(&mut w, s, q_init, &mut e.rng);
+                    let mut none = || 0.0;
+                    w.put("leg_state", &leg_state_values(&e.legs), &mut none);
+                    w.put("base_command", &e.command, &mut none);
+                    w.put("last_action", &e.history.actions[0], &mut none);
+                    w.finish();
+                    let (world, r) = sim.world_of(i);
+                    write_privileged(po, priv_layout, s, &e.legs, world.params(r).as_vector());
+                },
+            )
+        });
+    }
+
+    /// Applies the locomotion actions (`num_envs × 12`), steps, scores and resets.
+    pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
+        let n = self.envs.len();
+        assert_eq!(actions.len(), n * NUM_JOINTS, "one 12-vector of actions per env");
+        let Self { sim, envs, cfg, kinematics, q_init, targets, rewards, out, .. } = self;
+        let dt = cfg.policy_dt();
+        // 1. Actions → targets (the manipulation leg follows its script).
+        sim.pool().install(|| {
+            envs.par_iter_mut().zip(targets.par_iter_mut()).zip(actions.par_chunks(NUM_JOINTS)).for_each(
+                |((e, t), a)| {
+                    let masked = select_locomotion_action(a, &e.legs);
+                    e.history.push_action(masked);
+                    let manip = match (e.manipulation_leg, e.scripted.as_mut()) {
+                        (Some(l), Some(script)) => {
+                            Some((l, script.step(dt, &kinematics[l], &cfg.scripted_leg, &mut e.rng)))
+                        }
+                        _ => None,
+                    };
+                    *t = compose_targets(a, &e.legs, cfg.action_scale, q_init, manip);
+                },
+            )
+        });
+        // 2. Physics.
+        sim.step(targets);
+        // 3. Rewards on the pre-reset state.
+        let n_terms = rewards.len();
+        {
+            let sim = &*sim;
+            let StepOutput { reward, done, timeout, fell, terms } = out;
+            sim.pool().install(|| {
+                envs.par_iter_mut()
+                    .zip(reward.par_iter_mut())
+                    .zip(terms.par_chunks_mut(n_terms))
+                    .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
+                    .enumerate()
+                    .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
+                        let s = sim.state(i);
+                        let outcome = sim.env(i).outcome;
+                        *d = outcome.is_done();
+                        *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
+                        *f = outcome == Outcome::Fall;
+                        if outcome == Outcome::Fault {
+                            *r = 0.0;
+                            term_out.fill(0.0);
+                            return;
+                        }
+                        let first_contact = e.history.touchdowns(s, dt);
+                        let input = RewardInput {
+                            state: s,
+                            prev_qd: &e.history.prev_qd,
+                            prev_base_vel: e.history.prev_base_vel,
+                            actions: [&e.history.actions[0], &e.history.actions[1], &e.history.actions[2]],
+                            command: e.command,
+                            legs: e.legs,
+                            cof_velocity: cof_velocity(s, &e.legs),
+                            goal: None,
+                            prev_vhip_angle: e.history.prev_vhip,
+                            feet_air_time: e.history.feet_air_time,
+                            first_contact,
+                            dt,
+                            k: &cfg.reward_constants,
+                        };
+                        *r = rewards.evaluate(&input, term_out);
+                        e.history.advance(s);
+                        e.command_timer += dt;
+                        if e.command_timer >= cfg.command_resample_seconds {
+                            e.command = sample_command(&mut e.rng, cfg);
+                            e.command_timer = 0.0;
+                        }
+                    })
+            });
+        }
+        // 4. Resets.
+        if sim.reset_done() > 0 {
+            for i in 0..n {
+                if out.done[i] {
+                    begin_loco_episode(&mut envs[i], sim.state(i), cfg);
+                }
+            }
+        }
+        out
+    }
+}
+
+fn sample_command(rng: &mut StdRng, cfg: &TaskConfig) -> [f32; 3] {
+    let c = &cfg.commands;
+    let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
+    [u(c.lin_vel_x), u(c.lin_vel_y), u(c.yaw_rate)]
+}
+
+fn begin_loco_episode(e: &mut LocoEnv, s: &RobotState, cfg: &TaskConfig) {
+    e.manipulation_leg = sample_manipulation_leg(&mut e.rng, cfg.p_all_locomotion);
+    e.legs = leg_states(e.manipulation_leg);
+    e.command = sample_command(&mut e.rng, cfg);
+    e.command_timer = 0.0;
+    e.scripted = e.manipulation_leg.map(|l| ScriptedLeg::new(s.foot_pos_base[l]));
+    e.history = History::new(s);
+}
+
+// ======================= Manipulation & base command =======================
+
+/// One env of the manipulation task.
+#[derive(Debug)]
+struct ManipEnv {
+    rng: StdRng,
+    /// Goal in the world frame (relative to the env's origin).
+    goal_world: Vector3<f32>,
+    goal_timer: f32,
+    /// The goal was set by [`ManipulationTask::set_goal`]: never resampled.
+    fixed_goal: bool,
+    selector: LegSelector,
+    manipulation_leg: usize,
+    legs: LegStates,
+    command: [f32; 3],
+    /// Manipulation leg joint targets chosen by the last action.
+    manip_target: [f32; 3],
+    /// The locomotion policy's last action (masked), for its observation.
+    loco_action: [f32; NUM_JOINTS],
+    history: History<6>,
+}
+
+/// Number of actions of the manipulation & base-command policy: a_man (3) and a_cmd (3).
+pub const MANIPULATION_ACTIONS: usize = 6;
+
+/// The manipulation & base-command MDP (§3.3): observations of [`ObsLayout::manipulation`],
+/// 6 actions (a_man, a_cmd), Table 3's rewards. The locomotion policy is the caller's: each
+/// step is [`Self::command`] (apply a_mc, get the locomotion policy's observations) then
+/// [`Self::step`] (apply the locomotion policy's actions).
+pub struct ManipulationTask {
+    sim: BatchSim,
+    envs: Vec<ManipEnv>,
+    cfg: TaskConfig,
+    layout: ObsLayout,
+    loco_layout: ObsLayout,
+    rewards: RewardSet,
+    kinematics: [LegKinematics; NUM_LEGS],
+    q_init: [f32; NUM_JOINTS],
+    targets: Vec<[f32; NUM_JOINTS]>,
+    out: StepOutput,
+}
+
+impl ManipulationTask {
+    /// Builds `num_envs` envs, each with a first goal.
+    pub fn new(
+        model: Arc<RobotModel>,
+        cfg: TaskConfig,
+        num_envs: usize,
+        seed: u64,
+        threads: Option<usize>,
+    ) -> Result<Self, TaskError> {
+        cfg.validate().map_err(TaskError::Config)?;
+        let rewards = build_reward_set(
+            &cfg,
+            rewards::manipulation_terms(),
+            &cfg.manipulation_rewards,
+            "manipulation_rewards.weights",
+        )?;
+        let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
+        let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
+        let envs = (0..num_envs)
+            .map(|i| ManipEnv {
+                rng: StdRng::seed_from_u64(env_seed(seed, i) ^ 0x5555),
+                goal_world: Vector3::zeros(),
+                goal_timer: 0.0,
+                fixed_goal: false,
+                selector: LegSelector::new(cfg.leg_selection, cfg.leg_hysteresis),
+                manipulation_leg: 0,
+                legs: [true; NUM_LEGS],
+                command: [0.0; 3],
+                manip_target: [0.0; 3],
+                loco_action: [0.0; NUM_JOINTS],
+                history: History::new(sim.state(i)),
+            })
+            .collect();
+        let n_terms = rewards.len();
+        let mut task = Self {
+            sim,
+            envs,
+            layout: ObsLayout::manipulation(),
+            loco_layout: ObsLayout::locomotion(),
+            rewards,
+            kinematics,
+            q_init: default_joint_pose(),
+            targets: vec![default_joint_pose(); num_envs],
+            out: StepOutput::new(num_envs, n_terms),
+            cfg,
+        };
+        for i in 0..num_envs {
+            let s = task.sim.state(i).clone();
+            begin_manip_episode(&mut task.envs[i], &s, &task.cfg, &task.kinematics);
+        }
+        Ok(task)
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// The observation layout.
+    pub fn layout(&self) -> &ObsLayout {
+        &self.layout
+    }
+
+    /// Reward term names, in the order of [`StepOutput::terms`].
+    pub fn term_names(&self) -> Vec<&'static str> {
+        self.rewards.names().collect()
+    }
+
+    /// The simulator underneath (read-only).
+    pub fn sim(&self) -> &BatchSim {
+        &self.sim
+    }
+
+    /// Sets env `i`'s goal (world frame, relative to its origin); eval protocols use this.
+    pub fn set_goal(&mut self, i: usize, goal: Vector3<f32>) {
+        let e = &mut self.envs[i];
+        e.goal_world = goal;
+        e.fixed_goal = true;
+        let s = self.sim.state(i);
+        update_leg(e, s, &self.kinematics);
+    }
+
+    /// Env `i`'s manipulation leg.
+    pub fn manipulation_leg(&self, i: usize) -> usize {
+        self.envs[i].manipulation_leg
+    }
+
+    /// Env `i`'s goal in its base frame G_B and the projected goal Ĝ_B.
+    pub fn goal_base(&self, i: usize) -> (Vector3<f32>, Vector3<f32>) {
+        goal_in_base(&self.envs[i], self.sim.state(i), &self.kinematics)
+    }
+
+    /// Writes every env's observation (`num_envs × layout.size()`).
+    pub fn observe(&mut self, obs: &mut [f32]) {
+        let d = self.layout.size();
+        assert_eq!(obs.len(), self.envs.len() * d, "observation buffer");
+        let Self { sim, envs, layout, cfg, q_init, kinematics, .. } = self;
+        let sim = &*sim;
+        sim.pool().install(|| {
+            envs.par_iter_mut().zip(obs.par_chunks_mut(d)).enumerate().for_each(|(i, (e, o))| {
+                let s = sim.state(i);
+                let (g, gp) = goal_in_base(e, s, kinematics);
+                let mut w = ObsWriter::new(layout, o, cfg.obs_noise);
+                write_proprioception(&mut w, s, q_init, &mut e.rng);
+                let mut none = || 0.0;
+                w.put("goal_base", g.as_slice(), &mut none);
+                w.put("projected_goal_base", gp.as_slice(), &mut none);
+                w.put("leg_state", &leg_state_values(&e.legs), &mut none);
+                let foot = s.foot_pos_base[e.manipulation_leg];
+                let mut u = || uniform_pm1(&mut e.rng);
+                w.put("manipulation_foot_base", foot.as_slice(), &mut u);
+                w.put("last_action", &e.history.actions[0], &mut none);
+                w.finish();
+            })
+        });
+    }
+
+    /// Applies a_mc (`num_envs × 6`): the base command c for the locomotion policy and the
+    /// manipulation leg's targets; writes the locomotion policy's observations (with c) into
+    /// `loco_obs` (`num_envs × ObsLayout::locomotion().size()`).
+    pub fn command(&mut self, a_mc: &[f32], loco_obs: &mut [f32]) {
+        let (n, d) = (self.envs.len(), self.loco_layout.size());
+        assert_eq!(a_mc.len(), n * MANIPULATION_ACTIONS, "one 6-vector of actions per env");
+        assert_eq!(loco_obs.len(), n * d, "locomotion observation buffer");
+        let Self { sim, envs, loco_layout, cfg, q_init, .. } = self;
+        let sim = &*sim;
+        sim.pool().install(|| {
+            envs.par_iter_mut()
+                .zip(a_mc.par_chunks(MANIPULATION_ACTIONS))
+                .zip(loco_obs.par_chunks_mut(d))
+                .enumerate()
+                .for_each(|(i, ((e, a), o))| {
+                    let s = sim.state(i);
+                    let mut act = [0.0; MANIPULATION_ACTIONS];
+                    act.copy_from_slice(a);
+                    e.history.push_action(act);
+                    e.command = cfg.commands.command_from_action(&a[3..6]);
+                    let l = e.manipulation_leg;
+                    let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
+                    e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);
+                    let mut w = ObsWriter::new(loco_layout, o, cfg.obs_noise);
+                    write_proprioception(&mut w, s, q_init, &mut e.rng);
+                    let mut none = || 0.0;
+                    w.put("leg_state", &leg_state_values(&e.legs), &mut none);
+                    w.put("base_command", &e.command, &mut none);
+                    w.put("last_action", &e.loco_action, &mut none);
+                    w.finish();
+                })
+        });
+    }
+
+    /// Applies the locomotion policy's actions (`num_envs × 12`) with the targets of the last
+    /// [`Self::command`], steps, scores and resets.
+    pub fn step(&mut self, a_loc: &[f32]) -> &StepOutput {
+        let n = self.envs.len();
+        assert_eq!(a_loc.len(), n * NUM_JOINTS, "one 12-vector of locomotion actions per env");
+        let Self { sim, envs, cfg, kinematics, q_init, targets, rewards, out, .. } = self;
+        let dt = cfg.policy_dt();
+        for (i, e) in envs.iter_mut().enumerate() {
+            let a = &a_loc[i * NUM_JOINTS..(i + 1) * NUM_JOINTS];
+            e.loco_action = select_locomotion_action(a, &e.legs);
+            targets[i] =
+                compose_targets(a, &e.legs, cfg.action_scale, q_init, Some((e.manipulation_leg, e.manip_target)));
+        }
+        sim.step(targets);
+        let n_terms = rewards.len();
+        {
+            let sim = &*sim;
+            let StepOutput { reward, done, timeout, fell, terms } = out;
+            sim.pool().install(|| {
+                envs.par_iter_mut()
+                    .zip(reward.par_iter_mut())
+                    .zip(terms.par_chunks_mut(n_terms))
+                    .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
+                    .enumerate()
+                    .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
+                        let s = sim.state(i);
+                        let outcome = sim.env(i).outcome;
+                        *d = outcome.is_done();
+                        *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
+                        *f = outcome == Outcome::Fall;
+                        if outcome == Outcome::Fault {
+                            *r = 0.0;
+                            term_out.fill(0.0);
+                            return;
+                        }
+                        let (g, gp) = goal_in_base(e, s, kinematics);
+                        let first_contact = e.history.touchdowns(s, dt);
+                        let input = RewardInput {
+                            state: s,
+                            prev_qd: &e.history.prev_qd,
+                            prev_base_vel: e.history.prev_base_vel,
+                            actions: [&e.history.actions[0], &e.history.actions[1], &e.history.actions[2]],
+                            command: e.command,
+                            legs: e.legs,
+                            cof_velocity: cof_velocity(s, &e.legs),
+                            goal: Some(GoalInput { goal: g, projected: gp, foot: s.foot_pos_base[e.manipulation_leg] }),
+                            prev_vhip_angle: e.history.prev_vhip,
+                            feet_air_time: e.history.feet_air_time,
+                            first_contact,
+                            dt,
+                            k: &cfg.reward_constants,
+                        };
+                        *r = rewards.evaluate(&input, term_out);
+                        e.history.advance(s);
+                        e.goal_timer += dt;
+                        if !e.fixed_goal && e.goal_timer >= cfg.goals.resample_seconds {
+                            e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
+                            e.goal_timer = 0.0;
+                        }
+                        update_leg(e, s, kinematics);
+                    })
+            });
+        }
+        if sim.reset_done() > 0 {
+            for i in 0..n {
+                if out.done[i] {
+                    let s = sim.state(i).clone();
+                    begin_manip_episode(&mut envs[i], &s, cfg, kinematics);
+                }
+            }
+        }
+        out
+    }
+}
+
+fn goal_in_base(e: &ManipEnv, s: &RobotState, kin: &[LegKinematics; NUM_LEGS]) -> (Vector3<f32>, Vector3<f32>) {
+    let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
+    let k = &kin[e.manipulation_leg];
+    let sphere = ReachSphere { center: k.hip_position(), radius: k.max_reach() };
+    (g, sphere.projected_goal(g))
+}
+
+fn update_leg(e: &mut ManipEnv, s: &RobotState, kin: &[LegKinematics; NUM_LEGS]) {
+    let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
+    let hips: [Vector3<f32>; NUM_LEGS] = std::array::from_fn(|l| kin[l].hip_position());
+    let leg = e.selector.select(&hips, g);
+    if leg != e.manipulation_leg {
+        e.manipulation_leg = leg;
+        e.legs = leg_states(Some(leg));
+        // The new manipulation leg holds where it is until the policy moves it.
+        e.manip_target = [s.q[3 * leg], s.q[3 * leg + 1], s.q[3 * leg + 2]];
+    }
+}
+
+fn begin_manip_episode(e: &mut ManipEnv, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS]) {
+    e.selector.reset();
+    if !e.fixed_goal {
+        e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
+        e.goal_timer = 0.0;
+    }
+    e.loco_action = [0.0; NUM_JOINTS];
+    e.manipulation_leg = usize::MAX;
+    update_leg(e, s, kin);
+    e.command = [0.0; 3];
+    e.history = History::new(s);
+}
+
+/// The CoF's xy in the world frame (for eval and logs).
+pub fn centroid_of_locomotion_feet(s: &RobotState, legs: &LegStates) -> Option<Vector2<f32>> {
+    crate::geometry::centroid_of_feet(&s.foot_pos_world, legs)
+}

@@ -1,0 +1,95 @@
+//! Task goals: training goals within 2 m (§4.5) and the goal sets of the experiments of §4.
+
+use std::f32::consts::{PI, TAU};
+
+use nalgebra::Vector3;
+use rand::{Rng, RngExt, SeedableRng, rngs::StdRng};
+use serde::{Deserialize, Serialize};
+
+/// Where training goals are drawn, relative to the robot's position at the draw.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GoalSampling {
+    /// Largest horizontal distance from the trunk, m (the paper trains within 2 m).
+    pub max_distance: f32,
+    /// Height range above the ground, m.
+    pub height: [f32; 2],
+    /// A new goal every this many seconds (also on reaching the goal if `resample_on_touch`).
+    pub resample_seconds: f32,
+}
+
+impl Default for GoalSampling {
+    fn default() -> Self {
+        Self { max_distance: 2.0, height: [0.05, 0.5], resample_seconds: 5.0 }
+    }
+}
+
+impl GoalSampling {
+    /// A goal (world frame) around `base_xy`, uniform over the disc's area and the height range.
+    pub fn sample(&self, rng: &mut impl Rng, base_xy: [f32; 2]) -> Vector3<f32> {
+        let r = self.max_distance * rng.random::<f32>().sqrt();
+        let a = rng.random_range(0.0..TAU);
+        let z = if self.height[0] < self.height[1] {
+            rng.random_range(self.height[0]..self.height[1])
+        } else {
+            self.height[0]
+        };
+        Vector3::new(base_xy[0] + r * a.cos(), base_xy[1] + r * a.sin(), z)
+    }
+}
+
+/// Goal sets of the paper's experiments (§4), world frame, robot starting at the origin facing +x.
+pub mod protocols {
+    use super::*;
+
+    /// §4.3: `n` goals with x, y ∈ [−5, 5] m and z ∈ [0.2, 0.5] m (the paper: n = 2,000).
+    pub fn tracking(n: usize, seed: u64) -> Vec<Vector3<f32>> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| Vector3::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), rng.random_range(0.2..0.5)))
+            .collect()
+    }
+
+    /// §4.4.1: goals 2 m ahead and 2 m behind, alternately, `touches` in all (the paper: 10).
+    pub fn shuttle(touches: usize, height: f32) -> Vec<Vector3<f32>> {
+        (0..touches).map(|i| Vector3::new(if i % 2 == 0 { 2.0 } else { -2.0 }, 0.0, height)).collect()
+    }
+
+    /// §4.4.2: goals at 1–5 m every 1 m and every 30°.
+    pub fn radial(height: f32) -> Vec<Vector3<f32>> {
+        let mut goals = Vec::new();
+        for d in 1..=5 {
+            for k in 0..12 {
+                let a = k as f32 * PI / 6.0;
+                goals.push(Vector3::new(d as f32 * a.cos(), d as f32 * a.sin(), height));
+            }
+        }
+        goals
+    }
+
+    /// §4.5: for each distance 0.5, 1.0, …, 10 m, `trials` goals in random directions.
+    pub fn far(trials: usize, height: [f32; 2], seed: u64) -> Vec<(f32, Vec<Vector3<f32>>)> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        (1..=20)
+            .map(|k| {
+                let d = 0.5 * k as f32;
+                let goals = (0..trials)
+                    .map(|_| {
+                        let a = rng.random_range(0.0..TAU);
+                        Vector3::new(d * a.cos(), d * a.sin(), rng.random_range(height[0]..height[1]))
+                    })
+                    .collect();
+                (d, goals)
+            })
+            .collect()
+    }
+
+    /// §4.2: a goal moving continuously inside the reachable region of a leg whose hip is at
+    /// `hip` (world), radius `reach`: a slow Lissajous path over the sphere's front half, at
+    /// 70 % of the reach, `t` seconds in.
+    pub fn stand_path(hip: Vector3<f32>, reach: f32, forward: f32, t: f32) -> Vector3<f32> {
+        let r = 0.7 * reach;
+        let (az, el) = (0.9 * (0.5 * t).sin(), -0.3 + 0.5 * (0.37 * t).sin());
+        hip + Vector3::new(forward * r * el.cos() * az.cos(), r * el.cos() * az.sin(), r * el.sin())
+    }
+}

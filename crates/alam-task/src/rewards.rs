@@ -1,0 +1,529 @@
+//! Reward terms of Tables 2 and 3 (and the baselines'), each a small named function of a
+//! [`RewardInput`]; weights live in config. Adding a term is one function and one line in a
+//! term table.
+//!
+//! Every term returns its unweighted value; a [`RewardSet`] multiplies by the weight (and by
+//! the policy step dt when `scale_by_dt` is set, as legged_gym does) and sums.
+
+use std::collections::BTreeMap;
+
+use alam_robot::{NUM_JOINTS, NUM_LEGS};
+use alam_sim::RobotState;
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{self, LegStates};
+
+/// Which balance reward the locomotion policy trains with (the paper's comparisons, §4.2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Balance {
+    /// ALaM: gravitational moment about the centroid of locomotion feet, plus feet area.
+    #[default]
+    Cof,
+    /// ALaM_cop: the same rewards with the centre of pressure as the pivot.
+    Cop,
+    /// FT-net (Luo et al.): VHIP angle and its acceleration, support-polygon edge distance.
+    Vhip,
+    /// Naive: legged_gym's standard locomotion reward set.
+    None,
+}
+
+/// Constants the terms use (Table 2's σ's, slip thresholds).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConstants {
+    /// σ1 of the tracking terms.
+    pub sigma1: f32,
+    /// σ2 of the orientation term.
+    pub sigma2: f32,
+    /// σ_g of the gravitational moment, N·m.
+    pub sigma_g: f32,
+    /// σ_a of the feet area, m².
+    pub sigma_a: f32,
+    /// Feet slip: foot speed threshold v_f^th, m/s.
+    pub slip_lin_vel: f32,
+    /// Feet slip: foot angular speed threshold θ̇_f^th, rad/s.
+    pub slip_ang_vel: f32,
+    /// legged_gym's tracking σ (squared-error form) for the Naive baseline.
+    pub naive_tracking_sigma: f32,
+    /// legged_gym's feet air-time target, s.
+    pub naive_air_time: f32,
+}
+
+impl Default for RewardConstants {
+    fn default() -> Self {
+        Self {
+            sigma1: 0.25,
+            sigma2: 0.02,
+            sigma_g: 10.0,
+            sigma_a: 0.05,
+            slip_lin_vel: 0.1,
+            slip_ang_vel: 3.0,
+            naive_tracking_sigma: 0.25,
+            naive_air_time: 0.5,
+        }
+    }
+}
+
+/// Everything a reward term may read for one env at one policy step. No rapier types.
+#[derive(Clone, Debug)]
+pub struct RewardInput<'a> {
+    /// State read-out after the step.
+    pub state: &'a RobotState,
+    /// Joint velocities one policy step earlier.
+    pub prev_qd: &'a [f32; NUM_JOINTS],
+    /// Base linear and angular velocity (base frame) one step earlier.
+    pub prev_base_vel: (Vector3<f32>, Vector3<f32>),
+    /// The policy's action now, one and two steps earlier (already masked by ℓ).
+    pub actions: [&'a [f32]; 3],
+    /// Base command c = (v_x, v_y, θ̇_yaw) in the base frame.
+    pub command: [f32; 3],
+    /// Leg states ℓ.
+    pub legs: LegStates,
+    /// Velocity of the centroid of locomotion feet, base frame (Table 1's v_cof).
+    pub cof_velocity: Vector3<f32>,
+    /// Goal G_B and projected goal Ĝ_B in the base frame, and the manipulation foot r̂_B.
+    pub goal: Option<GoalInput>,
+    /// VHIP angle (rad) one and two steps earlier, for its acceleration.
+    pub prev_vhip_angle: [f32; 2],
+    /// Per-foot time in the air, s, and whether the foot touched down this step (Naive).
+    pub feet_air_time: [f32; NUM_LEGS],
+    /// Feet that touched down this step.
+    pub first_contact: [bool; NUM_LEGS],
+    /// Policy step, s.
+    pub dt: f32,
+    /// The σ's and thresholds.
+    pub k: &'a RewardConstants,
+}
+
+/// Goal quantities of the manipulation task, base frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalInput {
+    /// Task goal G_B.
+    pub goal: Vector3<f32>,
+    /// Projected goal Ĝ_B.
+    pub projected: Vector3<f32>,
+    /// Manipulation foot r̂_B.
+    pub foot: Vector3<f32>,
+}
+
+/// A term: unweighted value of one env's step.
+pub type TermFn = fn(&RewardInput) -> f32;
+
+fn norm(v: &[f32]) -> f32 {
+    v.iter().map(|x| x * x).sum::<f32>().sqrt()
+}
+
+/// Per-joint mask: 1 for joints of locomotion legs.
+fn locomotion_joint(legs: &LegStates, j: usize) -> bool {
+    legs[j / 3]
+}
+
+/// Joint acceleration q̈ = (q̇ − q̇_prev) / dt.
+fn joint_acc(r: &RewardInput, j: usize) -> f32 {
+    (r.state.qd[j] - r.prev_qd[j]) / r.dt
+}
+
+// ---- Table 2: locomotion ----
+
+/// v_xy tracking: exp(−‖v_xy^des − v_xy‖/σ1).
+pub fn lin_vel_xy_tracking(r: &RewardInput) -> f32 {
+    let e = Vector2::new(r.command[0], r.command[1]) - r.state.base_lin_vel.xy();
+    (-e.norm() / r.k.sigma1).exp()
+}
+
+/// θ̇_yaw tracking: exp(−|θ̇_yaw^des − θ̇_yaw|/σ1).
+pub fn yaw_rate_tracking(r: &RewardInput) -> f32 {
+    (-(r.command[2] - r.state.base_ang_vel.z).abs() / r.k.sigma1).exp()
+}
+
+/// v_cof tracking: exp(−‖v_xy^des − v_cof‖/σ1).
+pub fn cof_vel_tracking(r: &RewardInput) -> f32 {
+    let e = Vector2::new(r.command[0], r.command[1]) - r.cof_velocity.xy();
+    (-e.norm() / r.k.sigma1).exp()
+}
+
+/// Gravitational moment about the CoF (§3.2.1): exp(−|M_g|/σ_g), F_g = m·g.
+pub fn gravitational_moment(r: &RewardInput) -> f32 {
+    match geometry::centroid_of_feet(&r.state.foot_pos_world, &r.legs) {
+        Some(cof) => moment_reward(r, cof),
+        None => 0.0,
+    }
+}
+
+/// ALaM_cop: the gravitational moment reward with the centre of pressure as pivot (0 airborne).
+pub fn gravitational_moment_cop(r: &RewardInput) -> f32 {
+    match r.state.center_of_pressure {
+        Some(cop) => moment_reward(r, cop.xy()),
+        None => 0.0,
+    }
+}
+
+fn moment_reward(r: &RewardInput, pivot: Vector2<f32>) -> f32 {
+    let m = geometry::gravitational_moment(pivot, r.state.com_world, r.state.total_mass, GRAVITY);
+    (-m.norm() / r.k.sigma_g).exp()
+}
+
+/// Standard gravity, m/s².
+pub const GRAVITY: f32 = 9.81;
+
+/// Locomotion feet area (§3.2.2): min(exp(A/σ_a) − 1, 1) for the smallest-height triangle.
+pub fn feet_area(r: &RewardInput) -> f32 {
+    match geometry::smallest_height_triangle(&r.state.foot_pos_world, &r.legs) {
+        Some(t) => ((t.area / r.k.sigma_a).exp() - 1.0).min(1.0),
+        None => 0.0,
+    }
+}
+
+/// Orientation: exp(−‖θ_pitch,roll‖/σ2).
+pub fn orientation(r: &RewardInput) -> f32 {
+    let (roll, pitch) = r.state.roll_pitch();
+    (-(roll * roll + pitch * pitch).sqrt() / r.k.sigma2).exp()
+}
+
+/// Vertical base velocity v_z² (a penalty).
+pub fn lin_vel_z(r: &RewardInput) -> f32 {
+    r.state.base_lin_vel.z.powi(2)
+}
+
+/// Roll and pitch rates ‖θ̇_roll,pitch‖² (a penalty).
+pub fn ang_vel_xy(r: &RewardInput) -> f32 {
+    r.state.base_ang_vel.xy().norm_squared()
+}
+
+/// ‖q̈‖ of the locomotion legs' joints (the manipulation leg is not the policy's doing).
+pub fn locomotion_joint_acc(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).filter(|&j| locomotion_joint(&r.legs, j)).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
+}
+
+/// ‖τ‖ of the locomotion legs' joints.
+pub fn torques(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).filter(|&j| locomotion_joint(&r.legs, j)).map(|j| r.state.torques[j].powi(2)).sum::<f32>().sqrt()
+}
+
+/// Joint power |q̇ᵀ·τ| of the locomotion legs.
+pub fn joint_power(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS)
+        .filter(|&j| locomotion_joint(&r.legs, j))
+        .map(|j| r.state.qd[j] * r.state.torques[j])
+        .sum::<f32>()
+        .abs()
+}
+
+/// Action rate ‖a_t − a_{t−1}‖.
+pub fn action_rate(r: &RewardInput) -> f32 {
+    let [a, a1, _] = r.actions;
+    a.iter().zip(a1).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt()
+}
+
+/// Action smoothness ‖a_t − 2a_{t−1} + a_{t−2}‖.
+pub fn action_smoothness(r: &RewardInput) -> f32 {
+    let [a, a1, a2] = r.actions;
+    (0..a.len()).map(|i| (a[i] - 2.0 * a1[i] + a2[i]).powi(2)).sum::<f32>().sqrt()
+}
+
+/// Soft contact Σ b_i ‖F_i‖ (a penalty on hard landings).
+pub fn soft_contact(r: &RewardInput) -> f32 {
+    (0..NUM_LEGS).filter(|&l| r.state.foot_contact[l]).map(|l| r.state.foot_force[l].norm()).sum()
+}
+
+/// Feet slip: number of feet in contact moving faster than the thresholds.
+pub fn feet_slip(r: &RewardInput) -> f32 {
+    (0..NUM_LEGS)
+        .filter(|&l| {
+            r.state.foot_contact[l]
+                && (r.state.foot_vel_world[l].norm() > r.k.slip_lin_vel
+                    || r.state.foot_ang_vel_world[l].norm() > r.k.slip_ang_vel)
+        })
+        .count() as f32
+}
+
+/// Collision: number of trunk, thigh and calf contacts with the ground.
+pub fn collision(r: &RewardInput) -> f32 {
+    r.state.body_contact.count() as f32
+}
+
+/// Number of joints beyond their soft limits.
+pub fn joint_limits(r: &RewardInput) -> f32 {
+    r.state.joint_limit_violations as f32
+}
+
+// ---- FT-net baseline (Luo et al.): VHIP ----
+
+/// VHIP angle: between world z and the CoP→CoM vector, rad (0 without contact).
+pub fn vhip_angle_of(state: &RobotState) -> f32 {
+    match state.center_of_pressure {
+        Some(cop) => {
+            let v = state.com_world - cop;
+            (v.xy().norm()).atan2(v.z.max(1e-6))
+        }
+        None => 0.0,
+    }
+}
+
+/// VHIP angle, rad (a penalty).
+pub fn vhip_angle(r: &RewardInput) -> f32 {
+    vhip_angle_of(r.state)
+}
+
+/// Squared angular acceleration of the VHIP angle, (rad/s²)² (a penalty).
+pub fn vhip_angle_acc(r: &RewardInput) -> f32 {
+    let a = vhip_angle_of(r.state);
+    let [a1, a2] = r.prev_vhip_angle;
+    ((a - 2.0 * a1 + a2) / (r.dt * r.dt)).powi(2)
+}
+
+/// Luo et al.'s support-polygon penalty: the largest distance from the projected CoM to an
+/// edge of the polygon of the feet in contact (0 with fewer than three contacts).
+pub fn support_edge_distance(r: &RewardInput) -> f32 {
+    let mut pts = [Vector2::zeros(); NUM_LEGS];
+    let mut n = 0;
+    for l in 0..NUM_LEGS {
+        if r.state.foot_contact[l] {
+            pts[n] = r.state.foot_pos_world[l].xy();
+            n += 1;
+        }
+    }
+    let mut hull = [Vector2::zeros(); NUM_LEGS];
+    let m = geometry::convex_hull(&pts[..n], &mut hull);
+    if m < 3 {
+        return 0.0;
+    }
+    let mut d = [0.0; NUM_LEGS];
+    geometry::edge_distances(&hull[..m], r.state.com_world.xy(), &mut d);
+    d[..m].iter().map(|x| x.abs()).fold(0.0, f32::max)
+}
+
+// ---- Naive baseline: legged_gym's standard set ----
+
+/// legged_gym tracking_lin_vel: exp(−‖c_xy − v_xy‖²/σ).
+pub fn naive_lin_vel_tracking(r: &RewardInput) -> f32 {
+    let e = Vector2::new(r.command[0], r.command[1]) - r.state.base_lin_vel.xy();
+    (-e.norm_squared() / r.k.naive_tracking_sigma).exp()
+}
+
+/// legged_gym tracking_ang_vel: exp(−(c_yaw − ω_z)²/σ).
+pub fn naive_ang_vel_tracking(r: &RewardInput) -> f32 {
+    (-(r.command[2] - r.state.base_ang_vel.z).powi(2) / r.k.naive_tracking_sigma).exp()
+}
+
+/// legged_gym torques: Σ τ².
+pub fn naive_torques(r: &RewardInput) -> f32 {
+    r.state.torques.iter().map(|t| t * t).sum()
+}
+
+/// legged_gym dof_acc: Σ q̈².
+pub fn naive_dof_acc(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).map(|j| joint_acc(r, j).powi(2)).sum()
+}
+
+/// legged_gym action_rate: Σ (a_t − a_{t−1})².
+pub fn naive_action_rate(r: &RewardInput) -> f32 {
+    action_rate(r).powi(2)
+}
+
+/// legged_gym feet_air_time: Σ (t_air − 0.5)·first_contact, only while commanded to move.
+pub fn naive_feet_air_time(r: &RewardInput) -> f32 {
+    if Vector2::new(r.command[0], r.command[1]).norm() <= 0.1 {
+        return 0.0;
+    }
+    (0..NUM_LEGS).filter(|&l| r.first_contact[l]).map(|l| r.feet_air_time[l] - r.k.naive_air_time).sum()
+}
+
+// ---- Table 3: manipulation & base command ----
+
+/// Goal position tracking: exp(−‖G_B − r̂_B‖/σ1), the manipulation foot's distance to the goal.
+pub fn goal_tracking(r: &RewardInput) -> f32 {
+    r.goal.map_or(0.0, |g| (-(g.goal - g.foot).norm() / r.k.sigma1).exp())
+}
+
+/// Projected goal tracking (§3.3): exp(−‖Ĝ_B − r̂_B‖/σ1).
+pub fn projected_goal_tracking(r: &RewardInput) -> f32 {
+    r.goal.map_or(0.0, |g| (-(g.projected - g.foot).norm() / r.k.sigma1).exp())
+}
+
+/// ‖a_mc‖.
+pub fn action_magnitude(r: &RewardInput) -> f32 {
+    norm(r.actions[0])
+}
+
+/// Base linear acceleration Σ v̇_B².
+pub fn base_lin_acc(r: &RewardInput) -> f32 {
+    ((r.state.base_lin_vel - r.prev_base_vel.0) / r.dt).norm_squared()
+}
+
+/// Base angular acceleration Σ θ̈_B².
+pub fn base_ang_acc(r: &RewardInput) -> f32 {
+    ((r.state.base_ang_vel - r.prev_base_vel.1) / r.dt).norm_squared()
+}
+
+/// ‖q̇‖ of all joints.
+pub fn joint_vel(r: &RewardInput) -> f32 {
+    norm(&r.state.qd)
+}
+
+/// ‖q̈‖ of all joints.
+pub fn all_joint_acc(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
+}
+
+/// A named term with its default weight.
+#[derive(Clone, Copy, Debug)]
+pub struct Term {
+    /// Config key and log name.
+    pub name: &'static str,
+    /// Default weight (the paper's, where it gives one).
+    pub weight: f32,
+    /// The term.
+    pub f: TermFn,
+}
+
+const fn t(name: &'static str, weight: f32, f: TermFn) -> Term {
+    Term { name, weight, f }
+}
+
+/// Table 2's task and auxiliary rows, shared by the CoF, CoP and VHIP variants.
+const LOCOMOTION_COMMON: &[Term] = &[
+    t("lin_vel_xy_tracking", 1.0, lin_vel_xy_tracking),
+    t("yaw_rate_tracking", 1.0, yaw_rate_tracking),
+    t("cof_vel_tracking", 1.0, cof_vel_tracking),
+    t("orientation", 1.0, orientation),
+    t("lin_vel_z", -1.0, lin_vel_z),
+    t("ang_vel_xy", -0.05, ang_vel_xy),
+    t("joint_acc", -8e-4, locomotion_joint_acc),
+    t("torques", -5e-4, torques),
+    t("joint_power", -8e-3, joint_power),
+    t("action_rate", -0.04, action_rate),
+    t("action_smoothness", -0.04, action_smoothness),
+    t("soft_contact", -2e-3, soft_contact),
+    t("feet_slip", -0.12, feet_slip),
+    t("collision", -1.0, collision),
+    t("joint_limits", -1.0, joint_limits),
+];
+
+/// The paper's balance rewards (w_Mg 0.5, w_A 0.2).
+const BALANCE_COF: &[Term] = &[t("gravitational_moment", 0.5, gravitational_moment), t("feet_area", 0.2, feet_area)];
+/// ALaM_cop: CoP as pivot.
+const BALANCE_COP: &[Term] =
+    &[t("gravitational_moment", 0.5, gravitational_moment_cop), t("feet_area", 0.2, feet_area)];
+/// FT-net's balance terms; weights are ours (the paper gives none).
+const BALANCE_VHIP: &[Term] = &[
+    t("vhip_angle", -1.0, vhip_angle),
+    t("vhip_angle_acc", -1e-4, vhip_angle_acc),
+    t("support_edge_distance", -1.0, support_edge_distance),
+];
+/// legged_gym's default Go1/A1 locomotion rewards.
+const NAIVE: &[Term] = &[
+    t("tracking_lin_vel", 1.0, naive_lin_vel_tracking),
+    t("tracking_ang_vel", 0.5, naive_ang_vel_tracking),
+    t("lin_vel_z", -2.0, lin_vel_z),
+    t("ang_vel_xy", -0.05, ang_vel_xy),
+    t("torques", -1e-5, naive_torques),
+    t("dof_acc", -2.5e-7, naive_dof_acc),
+    t("feet_air_time", 1.0, naive_feet_air_time),
+    t("collision", -1.0, collision),
+    t("action_rate", -0.01, naive_action_rate),
+];
+
+/// Table 3 (w16..w25, w_Ĝ = 5).
+///
+/// Note: w25 = −1 on ‖q̈‖ (rad/s², so values in the hundreds) dwarfs the goal terms; it is
+/// kept as printed and can be changed in config.
+const MANIPULATION: &[Term] = &[
+    t("goal_tracking", 1.0, goal_tracking),
+    t("projected_goal_tracking", 5.0, projected_goal_tracking),
+    t("action", -0.04, action_magnitude),
+    t("action_rate", -0.04, action_rate),
+    t("action_smoothness", -0.04, action_smoothness),
+    t("base_lin_acc", -0.01, base_lin_acc),
+    t("base_ang_acc", -5e-6, base_ang_acc),
+    t("collision", -1.0, collision),
+    t("joint_limits", -8e-4, joint_limits),
+    t("joint_vel", -8e-2, joint_vel),
+    t("joint_acc", -1.0, all_joint_acc),
+];
+
+/// The locomotion terms for a balance variant.
+pub fn locomotion_terms(balance: Balance) -> Vec<Term> {
+    match balance {
+        Balance::Cof => [LOCOMOTION_COMMON, BALANCE_COF].concat(),
+        Balance::Cop => [LOCOMOTION_COMMON, BALANCE_COP].concat(),
+        Balance::Vhip => [LOCOMOTION_COMMON, BALANCE_VHIP].concat(),
+        Balance::None => NAIVE.to_vec(),
+    }
+}
+
+/// The manipulation & base-command terms.
+pub fn manipulation_terms() -> Vec<Term> {
+    MANIPULATION.to_vec()
+}
+
+/// Reward settings of one policy: per-term weight overrides and scaling.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardWeights {
+    /// Weight overrides by term name; terms not named keep their default.
+    pub weights: BTreeMap<String, f32>,
+}
+
+/// Terms with their weights in force, ready to evaluate.
+#[derive(Clone, Debug)]
+pub struct RewardSet {
+    terms: Vec<Term>,
+    scale: f32,
+    only_positive: bool,
+}
+
+impl RewardSet {
+    /// Applies `overrides` to `terms`; an unknown name is an error naming it and the known ones.
+    pub fn new(
+        mut terms: Vec<Term>,
+        overrides: &BTreeMap<String, f32>,
+        scale_by_dt: Option<f32>,
+        only_positive: bool,
+        key: &str,
+    ) -> Result<Self, String> {
+        for (name, w) in overrides {
+            let Some(term) = terms.iter_mut().find(|t| t.name == name) else {
+                let known: Vec<_> = terms.iter().map(|t| t.name).collect();
+                return Err(format!("{key}.{name}: no such reward term here; known: {}", known.join(", ")));
+            };
+            if !w.is_finite() {
+                return Err(format!("{key}.{name} must be a finite number, got {w}"));
+            }
+            term.weight = *w;
+        }
+        Ok(Self { terms, scale: scale_by_dt.unwrap_or(1.0), only_positive })
+    }
+
+    /// Term names in evaluation order.
+    pub fn names(&self) -> impl Iterator<Item = &'static str> + '_ {
+        self.terms.iter().map(|t| t.name)
+    }
+
+    /// Number of terms.
+    pub fn len(&self) -> usize {
+        self.terms.len()
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.terms.is_empty()
+    }
+
+    /// Weights in force, in order.
+    pub fn weights(&self) -> impl Iterator<Item = f32> + '_ {
+        self.terms.iter().map(|t| t.weight)
+    }
+
+    /// Writes each term's weighted (and dt-scaled) value into `out` and returns their sum.
+    pub fn evaluate(&self, input: &RewardInput, out: &mut [f32]) -> f32 {
+        let mut total = 0.0;
+        for (t, o) in self.terms.iter().zip(out.iter_mut()) {
+            *o = t.weight * (t.f)(input) * self.scale;
+            total += *o;
+        }
+        if self.only_positive { total.max(0.0) } else { total }
+    }
+}
