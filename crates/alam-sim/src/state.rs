@@ -72,6 +72,24 @@ impl BodyContacts {
     }
 }
 
+/// Centre of pressure of the feet in contact: the normal-force-weighted mean of their ground
+/// contact points; None without contact.
+pub fn center_of_pressure(
+    contact_points: &[Vector3<f32>; NUM_LEGS],
+    forces: &[Vector3<f32>; NUM_LEGS],
+    contact: &[bool; NUM_LEGS],
+) -> Option<Vector3<f32>> {
+    let mut cop = Vector3::zeros();
+    let mut fz = 0.0;
+    for l in 0..NUM_LEGS {
+        if contact[l] {
+            cop += contact_points[l] * forces[l].z;
+            fz += forces[l].z;
+        }
+    }
+    (fz > 0.0).then(|| cop / fz)
+}
+
 impl RobotState {
     /// Roll and pitch of the trunk, rad.
     pub fn roll_pitch(&self) -> (f32, f32) {

@@ -502,17 +502,11 @@ impl Go1World {
             }
         }
         for s in out.iter_mut() {
-            let mut cop = Vector3::zeros();
-            let mut fz = 0.0;
             for l in 0..NUM_LEGS {
                 s.foot_contact[l] = s.foot_force[l].z > CONTACT_FORCE_THRESHOLD;
-                if s.foot_contact[l] {
-                    let ground_point = s.foot_pos_world[l] - Vector3::z() * self.layout.foot_radius;
-                    cop += ground_point * s.foot_force[l].z;
-                    fz += s.foot_force[l].z;
-                }
             }
-            s.center_of_pressure = (fz > 0.0).then(|| cop / fz);
+            let ground_points = s.foot_pos_world.map(|p| p - Vector3::z() * self.layout.foot_radius);
+            s.center_of_pressure = crate::state::center_of_pressure(&ground_points, &s.foot_force, &s.foot_contact);
         }
     }
 

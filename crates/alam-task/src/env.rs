@@ -533,6 +533,8 @@ impl ManipulationTask {
         let e = &mut self.envs[i];
         e.goal_world = goal;
         e.fixed_goal = true;
+        // A new goal picks its leg afresh; hysteresis only steadies the choice for one goal.
+        e.selector.reset();
         let s = self.sim.state(i);
         update_leg(e, s, &self.kinematics);
     }

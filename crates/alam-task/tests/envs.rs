@@ -1,0 +1,213 @@
+//! The batched tasks: observation layout vs what the envs write, action selection, faults,
+//! determinism, per-term rewards and config parsing.
+
+use std::sync::Arc;
+
+use alam_robot::{LegKinematics, RobotModel, default_joint_pose};
+use alam_sim::SimConfig;
+use alam_task::legs::{LegName, LegSelection};
+use alam_task::rewards::Balance;
+use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, ObsLayout, TaskConfig};
+use nalgebra::Vector3;
+
+fn model() -> Arc<RobotModel> {
+    Arc::new(RobotModel::go1())
+}
+
+fn quiet_config() -> TaskConfig {
+    TaskConfig {
+        sim: SimConfig { robots_per_world: 4, ..SimConfig::nominal() },
+        obs_noise: 0.0,
+        ..TaskConfig::default()
+    }
+}
+
+fn block<'a>(layout: &ObsLayout, obs: &'a [f32], name: &str) -> &'a [f32] {
+    let (off, t) = layout.find(name).unwrap_or_else(|| panic!("no term {name}"));
+    &obs[off..off + t.size]
+}
+
+#[test]
+fn the_locomotion_observation_is_the_layout_filled_from_the_state() {
+    let cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
+    let mut task = LocomotionTask::new(model(), cfg, 3, 5, Some(1)).unwrap();
+    let n = task.num_envs();
+    let actions: Vec<f32> = (0..n * 12).map(|k| 0.01 * (k % 12) as f32).collect();
+    task.step(&actions);
+    let (d, p) = (task.layout().size(), task.privileged_layout().size());
+    assert_eq!(d, 3 + 3 + 12 + 12 + 4 + 12 + 4 + 3 + 12);
+    assert_eq!(p, 3 + 3 + 14);
+    let mut obs = vec![f32::NAN; n * d];
+    let mut privileged = vec![f32::NAN; n * p];
+    task.observe(&mut obs, &mut privileged);
+    assert!(obs.iter().chain(&privileged).all(|x| x.is_finite()));
+    let layout = task.layout().clone();
+    let q0 = default_joint_pose();
+    for i in 0..n {
+        let o = &obs[i * d..(i + 1) * d];
+        let s = task.sim().state(i);
+        let legs = task.leg_states(i);
+        assert_eq!(block(&layout, o, "projected_gravity"), s.projected_gravity.as_slice());
+        let w: Vec<f32> = s.base_ang_vel.iter().map(|x| x * 0.25).collect();
+        assert_eq!(block(&layout, o, "base_ang_vel"), &w[..]);
+        let q: Vec<f32> = (0..12).map(|j| s.q[j] - q0[j]).collect();
+        assert_eq!(block(&layout, o, "joint_pos"), &q[..]);
+        let qd: Vec<f32> = s.qd.iter().map(|x| x * 0.05).collect();
+        assert_eq!(block(&layout, o, "joint_vel"), &qd[..]);
+        let b: Vec<f32> = s.foot_contact.iter().map(|&c| c as u8 as f32).collect();
+        assert_eq!(block(&layout, o, "foot_contact"), &b[..]);
+        assert_eq!(block(&layout, o, "foot_pos_base")[3..6], *s.foot_pos_base[1].as_slice());
+        let l: Vec<f32> = legs.iter().map(|&x| x as u8 as f32).collect();
+        assert_eq!(block(&layout, o, "leg_state"), &l[..]);
+        assert_eq!(l.iter().sum::<f32>(), 3.0, "one manipulation leg");
+        let last = block(&layout, o, "last_action");
+        for j in 0..12 {
+            let expected = if legs[j / 3] { 0.01 * j as f32 } else { 0.0 };
+            assert_eq!(last[j], expected, "last action {j} is masked by ℓ");
+        }
+        let po = &privileged[i * p..(i + 1) * p];
+        let pl = task.privileged_layout();
+        assert_eq!(block(pl, po, "com_base"), s.com_base.as_slice());
+        assert_eq!(block(pl, po, "friction"), &[alam_sim::NOMINAL_FRICTION]);
+        assert_eq!(block(pl, po, "motor_strength"), &[1.0; 12]);
+    }
+}
+
+#[test]
+fn the_manipulation_legs_locomotion_actions_have_no_effect_on_the_robot() {
+    let cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
+    let mut a = LocomotionTask::new(model(), cfg.clone(), 4, 9, Some(1)).unwrap();
+    let mut b = LocomotionTask::new(model(), cfg, 4, 9, Some(2)).unwrap();
+    for step in 0..30 {
+        let base: Vec<f32> = (0..4 * 12).map(|k| 0.2 * ((k + step) as f32).sin()).collect();
+        let mut other = base.clone();
+        for i in 0..4 {
+            let leg = (0..4).find(|&l| !b.leg_states(i)[l]).unwrap();
+            for k in 0..3 {
+                other[i * 12 + 3 * leg + k] = 50.0 * (step as f32 + k as f32).cos();
+            }
+        }
+        let (ra, rb) = (a.step(&base).reward.clone(), b.step(&other).reward.clone());
+        assert_eq!(ra, rb, "step {step}: rewards");
+        for i in 0..4 {
+            assert_eq!(a.sim().state(i), b.sim().state(i), "step {step}, env {i}");
+        }
+    }
+}
+
+#[test]
+fn the_scripted_leg_moves_while_the_policy_holds_still() {
+    let cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
+    let mut task = LocomotionTask::new(model(), cfg, 2, 3, Some(1)).unwrap();
+    let leg = (0..4).find(|&l| !task.leg_states(0)[l]).unwrap();
+    let start = task.sim().state(0).foot_pos_base[leg];
+    let mut moved: f32 = 0.0;
+    for _ in 0..100 {
+        task.step(&[0.0; 24]);
+        moved = moved.max((task.sim().state(0).foot_pos_base[leg] - start).norm());
+    }
+    assert!(moved > 0.05, "manipulation foot moved only {moved} m in 2 s");
+}
+
+#[test]
+fn a_nan_action_is_an_env_fault_that_never_reaches_the_policy() {
+    let mut task = LocomotionTask::new(model(), quiet_config(), 3, 1, Some(1)).unwrap();
+    let mut actions = vec![0.0; 36];
+    task.step(&actions);
+    actions[12 + 4] = f32::NAN; // env 1, a joint of FL
+    actions[12 + 1] = f32::NAN; // and of FR: whichever leg walks, one of them is a locomotion joint
+    let out = task.step(&actions).clone();
+    assert!(out.done[1] && out.timeout[1] && !out.fell[1], "{out:?}");
+    assert!(!out.done[0] && !out.done[2]);
+    assert_eq!(out.reward[1], 0.0);
+    assert_eq!(task.sim().faults(), 1);
+    let (d, p) = (task.layout().size(), task.privileged_layout().size());
+    let mut obs = vec![0.0; 3 * d];
+    let mut privileged = vec![0.0; 3 * p];
+    task.observe(&mut obs, &mut privileged);
+    assert!(obs.iter().all(|x| x.is_finite()), "a fault's NaN reached the observation");
+    for _ in 0..20 {
+        let out = task.step(&[0.0; 36]);
+        assert!(out.reward.iter().all(|r| r.is_finite()));
+    }
+}
+
+#[test]
+fn terms_sum_to_the_reward_and_are_named() {
+    let mut task = LocomotionTask::new(model(), quiet_config(), 2, 1, Some(1)).unwrap();
+    let names = task.term_names();
+    assert!(names.contains(&"gravitational_moment") && names.contains(&"feet_area"));
+    let out = task.step(&[0.0; 24]).clone();
+    let k = names.len();
+    for i in 0..2 {
+        let sum: f32 = out.terms[i * k..(i + 1) * k].iter().sum();
+        assert!((sum - out.reward[i]).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn tasks_are_deterministic_across_thread_counts() {
+    let cfg = TaskConfig { sim: SimConfig { robots_per_world: 3, ..SimConfig::default() }, ..TaskConfig::default() };
+    let run = |threads| {
+        let mut t = LocomotionTask::new(model(), cfg.clone(), 7, 11, Some(threads)).unwrap();
+        let mut rewards = Vec::new();
+        for step in 0..20 {
+            let a: Vec<f32> = (0..7 * 12).map(|k| 0.3 * ((k * 7 + step) as f32).sin()).collect();
+            rewards.extend_from_slice(&t.step(&a).reward);
+        }
+        let mut obs = vec![0.0; 7 * t.layout().size()];
+        let mut privileged = vec![0.0; 7 * t.privileged_layout().size()];
+        t.observe(&mut obs, &mut privileged);
+        (rewards, obs)
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn the_manipulation_task_selects_the_nearest_leg_and_observes_the_projected_goal() {
+    let mut task = ManipulationTask::new(model(), quiet_config(), 2, 4, Some(1)).unwrap();
+    let d = task.layout().size();
+    assert_eq!(d, 46 + 3 + 3 + 4 + 3 + 6);
+    // Goal 2 m behind and to the left of env 0: the rear-left leg, its goal projected onto
+    // the reach sphere about the RL hip.
+    task.set_goal(0, Vector3::new(-2.0, 0.8, 0.2));
+    task.set_goal(1, Vector3::new(0.35, -0.15, 0.1));
+    assert_eq!(task.manipulation_leg(0), 3);
+    assert_eq!(task.manipulation_leg(1), 0);
+    let (g, gp) = task.goal_base(0);
+    let kin = LegKinematics::new(&RobotModel::go1(), 3);
+    assert!(((gp - kin.hip_position()).norm() - kin.max_reach()).abs() < 1e-4);
+    assert!((g - gp).norm() > 1.0);
+    let mut obs = vec![0.0; 2 * d];
+    task.observe(&mut obs);
+    let layout = task.layout().clone();
+    assert_eq!(block(&layout, &obs[..d], "goal_base"), g.as_slice());
+    assert_eq!(block(&layout, &obs[..d], "projected_goal_base"), gp.as_slice());
+    assert_eq!(block(&layout, &obs[..d], "leg_state"), &[1.0, 1.0, 1.0, 0.0]);
+    // One full step: a_mc → locomotion observation → a_loc.
+    let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
+    let a_mc = vec![0.0; 2 * MANIPULATION_ACTIONS];
+    for _ in 0..10 {
+        task.command(&a_mc, &mut loco_obs);
+        let out = task.step(&[0.0; 24]);
+        assert!(out.reward.iter().all(|r| r.is_finite()));
+    }
+    let names = task.term_names();
+    assert!(names.contains(&"projected_goal_tracking"));
+}
+
+#[test]
+fn config_selects_baselines_with_one_line_and_rejects_unknown_keys() {
+    let cfg: TaskConfig = toml::from_str("balance = \"vhip\"\nleg_selection = { fixed = \"RL\" }").unwrap();
+    assert_eq!(cfg.balance, Balance::Vhip);
+    assert_eq!(cfg.leg_selection, LegSelection::Fixed(LegName(3)));
+    let cfg: TaskConfig = toml::from_str("balance = \"none\"\nleg_selection = \"nearest\"").unwrap();
+    assert_eq!((cfg.balance, cfg.leg_selection), (Balance::None, LegSelection::Nearest));
+    let err = toml::from_str::<TaskConfig>("balanse = \"cof\"").unwrap_err().to_string();
+    assert!(err.contains("balanse"), "{err}");
+    let err = toml::from_str::<TaskConfig>("leg_selection = { fixed = \"XX\" }").unwrap_err().to_string();
+    assert!(err.contains("XX") && err.contains("FR"), "{err}");
+    let cfg: TaskConfig = toml::from_str("[locomotion_rewards.weights]\nno_such_term = 1.0").unwrap();
+    let err = LocomotionTask::new(model(), cfg, 1, 0, Some(1)).err().unwrap().to_string();
+    assert!(err.contains("no_such_term"), "{err}");
+}
