@@ -29,6 +29,12 @@ enum Command {
     },
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
+    /// Print the observation layouts (term, offset, size, scale, noise) of every policy input.
+    ObsLayout {
+        /// Print JSON instead of tables.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Loads the robot model from `--urdf` or the embedded Go1.
@@ -42,11 +48,26 @@ fn load_model(urdf: Option<&PathBuf>) -> anyhow::Result<alam_robot::RobotModel> 
     }
 }
 
+/// `alam obs-layout`: the one declared layout of each policy input.
+fn print_obs_layouts(json: bool) -> anyhow::Result<()> {
+    use alam_task::ObsLayout;
+    let layouts = [ObsLayout::locomotion(), ObsLayout::privileged(), ObsLayout::manipulation()];
+    if json {
+        println!("{}", serde_json::to_string_pretty(&layouts)?);
+    } else {
+        for l in &layouts {
+            println!("{l}");
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = load_model(cli.urdf.as_ref()).and_then(|model| match cli.command {
         Command::Bench { what } => bench::run(what, model),
         Command::Play(args) => play::run(args, model),
+        Command::ObsLayout { json } => print_obs_layouts(json),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

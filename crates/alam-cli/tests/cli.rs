@@ -109,3 +109,17 @@ fn bench_sim_prints_one_json_object() {
     assert!(rows[0]["physics_steps_per_s"].as_f64().unwrap() > 0.0);
     assert!(v["scaling"].as_f64().is_some());
 }
+
+#[test]
+fn obs_layout_prints_every_policy_input() {
+    let out = alam(&["obs-layout"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("locomotion (65 values)") && text.contains("privileged (20 values)"), "{text}");
+    assert!(text.contains("projected_goal_base"), "{text}");
+    let out = alam(&["obs-layout", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v[0]["name"], "locomotion");
+    let sizes: u64 = v[0]["terms"].as_array().unwrap().iter().map(|t| t["size"].as_u64().unwrap()).sum();
+    assert_eq!(sizes, 65);
+}

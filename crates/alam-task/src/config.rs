@@ -80,13 +80,13 @@ impl TaskConfig {
         pos("command_resample_seconds", self.command_resample_seconds)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
-        if !(self.obs_noise >= 0.0) {
+        if self.obs_noise.is_nan() || self.obs_noise < 0.0 {
             return Err(format!("obs_noise must be ≥ 0, got {}", self.obs_noise));
         }
         if !(0.0..=1.0).contains(&self.p_all_locomotion) {
             return Err(format!("p_all_locomotion must be in [0, 1], got {}", self.p_all_locomotion));
         }
-        if !(self.leg_hysteresis >= 0.0) {
+        if self.leg_hysteresis.is_nan() || self.leg_hysteresis < 0.0 {
             return Err(format!("leg_hysteresis must be ≥ 0, got {}", self.leg_hysteresis));
         }
         let k = &self.reward_constants;

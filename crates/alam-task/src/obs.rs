@@ -117,11 +117,11 @@ impl ObsLayout {
 impl fmt::Display for ObsLayout {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "{} ({} values)", self.name, self.size())?;
-        writeln!(f, "  {:>5}  {:<24} {:>4}  {:<22} noise", "offset", "term", "size", "scale")?;
+        writeln!(f, "  {:>6}  {:<24} {:>4}  {:<22} noise", "offset", "term", "size", "scale")?;
         let mut off = 0;
         for t in &self.terms {
             let uniform = |v: &[f32]| if v.iter().all(|x| *x == v[0]) { format!("{}", v[0]) } else { format!("{v:?}") };
-            writeln!(f, "  {off:>5}  {:<24} {:>4}  {:<22} {}", t.name, t.size, uniform(&t.scale), uniform(&t.noise))?;
+            writeln!(f, "  {off:>6}  {:<24} {:>4}  {:<22} {}", t.name, t.size, uniform(&t.scale), uniform(&t.noise))?;
             off += t.size;
         }
         Ok(())

@@ -1,0 +1,61 @@
+//! Goal sampling and the experiment protocols of §4.
+
+use alam_robot::{LegKinematics, RobotModel};
+use alam_task::goals::{GoalSampling, protocols};
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+#[test]
+fn training_goals_lie_within_two_metres_at_the_configured_heights() {
+    let g = GoalSampling::default();
+    let mut rng = StdRng::seed_from_u64(1);
+    let mut far: f32 = 0.0;
+    for _ in 0..2000 {
+        let goal = g.sample(&mut rng, [3.0, -1.0]);
+        let d = ((goal.x - 3.0).powi(2) + (goal.y + 1.0).powi(2)).sqrt();
+        assert!(d <= 2.0 + 1e-5, "{goal:?}");
+        assert!((0.05..=0.5).contains(&goal.z));
+        far = far.max(d);
+    }
+    assert!(far > 1.9, "the whole disc is used");
+}
+
+#[test]
+fn the_tracking_protocol_has_2000_goals_in_its_box_and_is_reproducible() {
+    let goals = protocols::tracking(2000, 7);
+    assert_eq!(goals.len(), 2000);
+    assert!(goals.iter().all(|g| g.x.abs() <= 5.0 && g.y.abs() <= 5.0 && (0.2..=0.5).contains(&g.z)));
+    assert_eq!(goals, protocols::tracking(2000, 7));
+    assert_ne!(goals, protocols::tracking(2000, 8));
+}
+
+#[test]
+fn shuttle_radial_and_far_protocols_match_the_paper() {
+    let s = protocols::shuttle(10, 0.25);
+    assert_eq!(s.len(), 10);
+    assert_eq!((s[0].x, s[1].x, s[9].x), (2.0, -2.0, -2.0));
+    let r = protocols::radial(0.25);
+    assert_eq!(r.len(), 5 * 12);
+    let d: Vec<f32> = r.iter().map(|g| g.xy().norm()).collect();
+    assert!((d[0] - 1.0).abs() < 1e-5 && (d[59] - 5.0).abs() < 1e-5);
+    let angle = r[1].y.atan2(r[1].x);
+    assert!((angle - std::f32::consts::PI / 6.0).abs() < 1e-5, "every 30°");
+    let f = protocols::far(100, [0.2, 0.5], 3);
+    assert_eq!(f.len(), 20);
+    assert_eq!((f[0].0, f[19].0), (0.5, 10.0));
+    for (dist, goals) in &f {
+        assert_eq!(goals.len(), 100);
+        assert!(goals.iter().all(|g| (g.xy().norm() - dist).abs() < 1e-4));
+    }
+}
+
+#[test]
+fn the_stand_path_stays_inside_the_reach_sphere() {
+    let kin = LegKinematics::new(&RobotModel::go1(), 0);
+    let hip = kin.hip_position() + Vector3::new(0.0, 0.0, 0.3);
+    for k in 0..500 {
+        let g = protocols::stand_path(hip, kin.max_reach(), 1.0, k as f32 * 0.02);
+        assert!((g - hip).norm() <= kin.max_reach() + 1e-5);
+    }
+}
