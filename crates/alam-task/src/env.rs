@@ -156,19 +156,96 @@ fn write_privileged(out: &mut [f32], layout: &ObsLayout, s: &RobotState, legs: &
     w.finish();
 }
 
-fn build_reward_set(
+/// What both tasks build first: the validated reward set, the legs' kinematics, the batch.
+#[allow(clippy::too_many_arguments)]
+fn build(
+    model: Arc<RobotModel>,
     cfg: &TaskConfig,
     terms: Vec<rewards::Term>,
     weights: &crate::rewards::RewardWeights,
     key: &str,
-) -> Result<RewardSet, TaskError> {
+    num_envs: usize,
+    seed: u64,
+    threads: Option<usize>,
+) -> Result<(RewardSet, [LegKinematics; NUM_LEGS], BatchSim), TaskError> {
+    cfg.validate().map_err(TaskError::Config)?;
     let scale = cfg.scale_rewards_by_dt.then(|| cfg.policy_dt());
-    RewardSet::new(terms, &weights.weights, scale, cfg.only_positive_rewards, key).map_err(TaskError::Config)
+    let rewards =
+        RewardSet::new(terms, &weights.weights, scale, cfg.only_positive_rewards, key).map_err(TaskError::Config)?;
+    let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
+    let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
+    Ok((rewards, kinematics, sim))
 }
 
 fn env_seed(seed: u64, i: usize) -> u64 {
     // Distinct from the simulator's streams (which use the same seed).
     seed.wrapping_mul(0xD134_2543_DE82_EF95).wrapping_add(0xA076_1D64_78BD_642F ^ i as u64)
+}
+
+/// Per-env state a task scores with: its history and what its reward terms read.
+trait Scored<const A: usize>: Send {
+    /// The motion history, the base command, ℓ and (manipulation) the goal quantities.
+    fn parts(
+        &mut self,
+        s: &RobotState,
+        kin: &[LegKinematics; NUM_LEGS],
+    ) -> (&mut History<A>, [f32; 3], LegStates, Option<GoalInput>);
+    /// Task bookkeeping after a scored step (command and goal timers, leg selection).
+    fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32);
+}
+
+/// Scores every env on its pre-reset state and fills `out` (rewards, terms, done flags).
+fn score_envs<const A: usize, E: Scored<A>>(
+    sim: &BatchSim,
+    envs: &mut [E],
+    kin: &[LegKinematics; NUM_LEGS],
+    rewards: &RewardSet,
+    cfg: &TaskConfig,
+    out: &mut StepOutput,
+) {
+    let dt = cfg.policy_dt();
+    let n_terms = rewards.len();
+    let StepOutput { reward, done, timeout, fell, terms } = out;
+    sim.pool().install(|| {
+        envs.par_iter_mut()
+            .zip(reward.par_iter_mut())
+            .zip(terms.par_chunks_mut(n_terms))
+            .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
+            .enumerate()
+            .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
+                let s = sim.state(i);
+                let outcome = sim.env(i).outcome;
+                *d = outcome.is_done();
+                *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
+                *f = outcome == Outcome::Fall;
+                if outcome == Outcome::Fault {
+                    // Nothing of a faulted state reaches a reward or a policy.
+                    *r = 0.0;
+                    term_out.fill(0.0);
+                    return;
+                }
+                let (history, command, legs, goal) = e.parts(s, kin);
+                let first_contact = history.touchdowns(s, dt);
+                let input = RewardInput {
+                    state: s,
+                    prev_qd: &history.prev_qd,
+                    prev_base_vel: history.prev_base_vel,
+                    actions: [&history.actions[0], &history.actions[1], &history.actions[2]],
+                    command,
+                    legs,
+                    cof_velocity: cof_velocity(s, &legs),
+                    goal,
+                    prev_vhip_angle: history.prev_vhip,
+                    feet_air_time: history.feet_air_time,
+                    first_contact,
+                    dt,
+                    k: &cfg.reward_constants,
+                };
+                *r = rewards.evaluate(&input, term_out);
+                history.advance(s);
+                e.after_step(s, cfg, kin, dt);
+            })
+    });
 }
 
 // ======================= Locomotion =======================
@@ -209,15 +286,9 @@ impl LocomotionTask {
         seed: u64,
         threads: Option<usize>,
     ) -> Result<Self, TaskError> {
-        cfg.validate().map_err(TaskError::Config)?;
-        let rewards = build_reward_set(
-            &cfg,
-            rewards::locomotion_terms(cfg.balance),
-            &cfg.locomotion_rewards,
-            "locomotion_rewards.weights",
-        )?;
-        let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
-        let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
+        let terms = rewards::locomotion_terms(cfg.balance);
+        let (rewards, kinematics, sim) =
+            build(model, &cfg, terms, &cfg.locomotion_rewards, "locomotion_rewards.weights", num_envs, seed, threads)?;
         let envs = (0..num_envs)
             .map(|i| LocoEnv {
                 rng: StdRng::seed_from_u64(env_seed(seed, i)),
@@ -339,53 +410,7 @@ impl LocomotionTask {
         // 2. Physics.
         sim.step(targets);
         // 3. Rewards on the pre-reset state.
-        let n_terms = rewards.len();
-        {
-            let sim = &*sim;
-            let StepOutput { reward, done, timeout, fell, terms } = out;
-            sim.pool().install(|| {
-                envs.par_iter_mut()
-                    .zip(reward.par_iter_mut())
-                    .zip(terms.par_chunks_mut(n_terms))
-                    .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
-                    .enumerate()
-                    .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
-                        let s = sim.state(i);
-                        let outcome = sim.env(i).outcome;
-                        *d = outcome.is_done();
-                        *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
-                        *f = outcome == Outcome::Fall;
-                        if outcome == Outcome::Fault {
-                            *r = 0.0;
-                            term_out.fill(0.0);
-                            return;
-                        }
-                        let first_contact = e.history.touchdowns(s, dt);
-                        let input = RewardInput {
-                            state: s,
-                            prev_qd: &e.history.prev_qd,
-                            prev_base_vel: e.history.prev_base_vel,
-                            actions: [&e.history.actions[0], &e.history.actions[1], &e.history.actions[2]],
-                            command: e.command,
-                            legs: e.legs,
-                            cof_velocity: cof_velocity(s, &e.legs),
-                            goal: None,
-                            prev_vhip_angle: e.history.prev_vhip,
-                            feet_air_time: e.history.feet_air_time,
-                            first_contact,
-                            dt,
-                            k: &cfg.reward_constants,
-                        };
-                        *r = rewards.evaluate(&input, term_out);
-                        e.history.advance(s);
-                        e.command_timer += dt;
-                        if e.command_timer >= cfg.command_resample_seconds {
-                            e.command = sample_command(&mut e.rng, cfg);
-                            e.command_timer = 0.0;
-                        }
-                    })
-            });
-        }
+        score_envs(sim, envs, kinematics, rewards, cfg, out);
         // 4. Resets.
         if sim.reset_done() > 0 {
             for i in 0..n {
@@ -395,6 +420,24 @@ impl LocomotionTask {
             }
         }
         out
+    }
+}
+
+impl Scored<NUM_JOINTS> for LocoEnv {
+    fn parts(
+        &mut self,
+        _: &RobotState,
+        _: &[LegKinematics; NUM_LEGS],
+    ) -> (&mut History<NUM_JOINTS>, [f32; 3], LegStates, Option<GoalInput>) {
+        (&mut self.history, self.command, self.legs, None)
+    }
+
+    fn after_step(&mut self, _: &RobotState, cfg: &TaskConfig, _: &[LegKinematics; NUM_LEGS], dt: f32) {
+        self.command_timer += dt;
+        if self.command_timer >= cfg.command_resample_seconds {
+            self.command = sample_command(&mut self.rng, cfg);
+            self.command_timer = 0.0;
+        }
     }
 }
 
@@ -432,7 +475,7 @@ struct ManipEnv {
     manip_target: [f32; 3],
     /// The locomotion policy's last action (masked), for its observation.
     loco_action: [f32; NUM_JOINTS],
-    history: History<6>,
+    history: History<MANIPULATION_ACTIONS>,
 }
 
 /// Number of actions of the manipulation & base-command policy: a_man (3) and a_cmd (3).
@@ -464,15 +507,17 @@ impl ManipulationTask {
         seed: u64,
         threads: Option<usize>,
     ) -> Result<Self, TaskError> {
-        cfg.validate().map_err(TaskError::Config)?;
-        let rewards = build_reward_set(
+        let terms = rewards::manipulation_terms();
+        let (rewards, kinematics, sim) = build(
+            model,
             &cfg,
-            rewards::manipulation_terms(),
+            terms,
             &cfg.manipulation_rewards,
             "manipulation_rewards.weights",
+            num_envs,
+            seed,
+            threads,
         )?;
-        let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
-        let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
         let envs = (0..num_envs)
             .map(|i| ManipEnv {
                 rng: StdRng::seed_from_u64(env_seed(seed, i) ^ 0x5555),
@@ -614,7 +659,6 @@ impl ManipulationTask {
         let n = self.envs.len();
         assert_eq!(a_loc.len(), n * NUM_JOINTS, "one 12-vector of locomotion actions per env");
         let Self { sim, envs, cfg, kinematics, q_init, targets, rewards, out, .. } = self;
-        let dt = cfg.policy_dt();
         for (i, e) in envs.iter_mut().enumerate() {
             let a = &a_loc[i * NUM_JOINTS..(i + 1) * NUM_JOINTS];
             e.loco_action = select_locomotion_action(a, &e.legs);
@@ -622,55 +666,7 @@ impl ManipulationTask {
                 compose_targets(a, &e.legs, cfg.action_scale, q_init, Some((e.manipulation_leg, e.manip_target)));
         }
         sim.step(targets);
-        let n_terms = rewards.len();
-        {
-            let sim = &*sim;
-            let StepOutput { reward, done, timeout, fell, terms } = out;
-            sim.pool().install(|| {
-                envs.par_iter_mut()
-                    .zip(reward.par_iter_mut())
-                    .zip(terms.par_chunks_mut(n_terms))
-                    .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
-                    .enumerate()
-                    .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
-                        let s = sim.state(i);
-                        let outcome = sim.env(i).outcome;
-                        *d = outcome.is_done();
-                        *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
-                        *f = outcome == Outcome::Fall;
-                        if outcome == Outcome::Fault {
-                            *r = 0.0;
-                            term_out.fill(0.0);
-                            return;
-                        }
-                        let (g, gp) = goal_in_base(e, s, kinematics);
-                        let first_contact = e.history.touchdowns(s, dt);
-                        let input = RewardInput {
-                            state: s,
-                            prev_qd: &e.history.prev_qd,
-                            prev_base_vel: e.history.prev_base_vel,
-                            actions: [&e.history.actions[0], &e.history.actions[1], &e.history.actions[2]],
-                            command: e.command,
-                            legs: e.legs,
-                            cof_velocity: cof_velocity(s, &e.legs),
-                            goal: Some(GoalInput { goal: g, projected: gp, foot: s.foot_pos_base[e.manipulation_leg] }),
-                            prev_vhip_angle: e.history.prev_vhip,
-                            feet_air_time: e.history.feet_air_time,
-                            first_contact,
-                            dt,
-                            k: &cfg.reward_constants,
-                        };
-                        *r = rewards.evaluate(&input, term_out);
-                        e.history.advance(s);
-                        e.goal_timer += dt;
-                        if !e.fixed_goal && e.goal_timer >= cfg.goals.resample_seconds {
-                            e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
-                            e.goal_timer = 0.0;
-                        }
-                        update_leg(e, s, kinematics);
-                    })
-            });
-        }
+        score_envs(sim, envs, kinematics, rewards, cfg, out);
         if sim.reset_done() > 0 {
             for i in 0..n {
                 if out.done[i] {
@@ -680,6 +676,27 @@ impl ManipulationTask {
             }
         }
         out
+    }
+}
+
+impl Scored<MANIPULATION_ACTIONS> for ManipEnv {
+    fn parts(
+        &mut self,
+        s: &RobotState,
+        kin: &[LegKinematics; NUM_LEGS],
+    ) -> (&mut History<MANIPULATION_ACTIONS>, [f32; 3], LegStates, Option<GoalInput>) {
+        let (goal, projected) = goal_in_base(self, s, kin);
+        let foot = s.foot_pos_base[self.manipulation_leg];
+        (&mut self.history, self.command, self.legs, Some(GoalInput { goal, projected, foot }))
+    }
+
+    fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32) {
+        self.goal_timer += dt;
+        if !self.fixed_goal && self.goal_timer >= cfg.goals.resample_seconds {
+            self.goal_world = cfg.goals.sample(&mut self.rng, [s.base_position.x, s.base_position.y]);
+            self.goal_timer = 0.0;
+        }
+        update_leg(self, s, kin);
     }
 }
 
