@@ -231,6 +231,7 @@ impl Go1World {
         ip.dt = cfg.dt;
         ip.num_solver_iterations = cfg.solver_iterations;
         ip.num_internal_pgs_iterations = cfg.pgs_iterations;
+        ip.num_internal_stabilization_iterations = cfg.stabilization_iterations;
         ip.warmstart_joints = cfg.warmstart_joints;
         ip.max_ccd_substeps = 0;
 
