@@ -1,0 +1,14 @@
+//! PPO for alam, in burn: trains any [`VecEnv`]; it never sees the robot.
+
+pub mod env;
+pub mod modules;
+pub mod normalizer;
+pub mod pendulum;
+pub mod ppo;
+pub mod rng;
+pub mod runner;
+pub mod storage;
+
+pub use env::{Transition, VecEnv};
+pub use ppo::{Ppo, PpoConfig, UpdateStats};
+pub use runner::{CheckpointError, IterationStats, Runner};

@@ -1,0 +1,364 @@
+//! Proximal policy optimisation (rsl_rl's `algorithms/ppo.py`): acting, the clipped surrogate
+//! and value losses, the KL-adaptive learning rate and the global gradient-norm clip.
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::modules::{ActorCritic, NetworkConfig};
+use crate::rng::LearnerRng;
+use crate::storage::Rollout;
+
+/// PPO settings (defaults: rsl_rl's, REFERENCE.md §3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Steps per env per iteration.
+    pub steps_per_env: usize,
+    /// Epochs over each rollout.
+    pub epochs: usize,
+    /// Mini-batches per epoch.
+    pub mini_batches: usize,
+    /// Ratio clip ε (also the value clip).
+    pub clip: f32,
+    /// Discount γ.
+    pub gamma: f32,
+    /// GAE λ.
+    pub lambda: f32,
+    /// Value loss coefficient.
+    pub value_coef: f32,
+    /// Entropy coefficient.
+    pub entropy_coef: f32,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// Target KL of the adaptive learning rate (0 disables adaptation).
+    pub desired_kl: f32,
+    /// Learning-rate bounds of the adaptation.
+    pub lr_bounds: [f64; 2],
+    /// Global gradient-norm clip.
+    pub max_grad_norm: f32,
+    /// Networks.
+    pub network: NetworkConfig,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            steps_per_env: 24,
+            epochs: 5,
+            mini_batches: 4,
+            clip: 0.2,
+            gamma: 0.99,
+            lambda: 0.95,
+            value_coef: 1.0,
+            entropy_coef: 0.01,
+            learning_rate: 1e-3,
+            desired_kl: 0.01,
+            lr_bounds: [1e-5, 1e-2],
+            max_grad_norm: 1.0,
+            network: NetworkConfig::default(),
+        }
+    }
+}
+
+/// Losses and statistics of one update, averaged over its mini-batches.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Clipped surrogate loss.
+    pub policy_loss: f32,
+    /// Clipped value loss.
+    pub value_loss: f32,
+    /// Mean entropy of the policy (unmasked dimensions).
+    pub entropy: f32,
+    /// Mean KL(old ‖ new) per mini-batch.
+    pub kl: f32,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean action std.
+    pub action_std: f32,
+}
+
+/// PPO state: the network, its optimiser, the learning rate and the learner's random stream.
+pub struct Ppo {
+    /// The actor-critic (autodiff device); None only inside an optimiser step.
+    model: Option<ActorCritic>,
+    optim: ModuleOptimizer,
+    /// Current learning rate.
+    pub learning_rate: f64,
+    /// Settings.
+    pub cfg: PpoConfig,
+    /// Random stream of action noise and mini-batch order.
+    pub rng: LearnerRng,
+    device: Device,
+    obs: usize,
+    privileged: usize,
+    actions: usize,
+}
+
+const LOG_SQRT_2PI: f32 = 0.918_938_5;
+
+fn tensor2(data: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(data, [rows, cols]), device)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+/// log π(a|s) of a diagonal Gaussian over the unmasked dimensions, per row `[rows, 1]`.
+///
+/// Locomotion action selection (§3.2.3): the mean is multiplied by the mask, so masked
+/// dimensions add nothing to log π and their mean and log σ receive exactly zero gradient.
+pub fn masked_log_prob(mu: Tensor<2>, log_std: Tensor<1>, act: Tensor<2>, mask: Tensor<2>) -> Tensor<2> {
+    let mu = mu * mask.clone();
+    let log_std = log_std.unsqueeze::<2>();
+    let inv_var = log_std.clone().mul_scalar(-2.0).exp();
+    let per_dim = (act - mu).square().mul(inv_var).mul_scalar(-0.5) - log_std - LOG_SQRT_2PI;
+    (per_dim * mask).sum_dim(1)
+}
+
+/// Sums the squares of every float gradient of a module (for the global norm clip).
+struct GradNorm<'a> {
+    grads: &'a GradientsParams,
+    sum: f64,
+}
+
+impl ModuleVisitor for GradNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            self.sum += to_vec(g.square().sum()).first().copied().unwrap_or(0.0) as f64;
+        }
+    }
+}
+
+/// Multiplies every gradient by a factor.
+struct GradScale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for GradScale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register::<D>(param.id, g.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// Rescales `grads` so their global L2 norm is at most `max_norm`; returns the norm before.
+pub fn clip_global_grad_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_norm: f32) -> f32 {
+    let mut norm = GradNorm { grads, sum: 0.0 };
+    model.visit(&mut norm);
+    let total = norm.sum.sqrt() as f32;
+    if total > max_norm {
+        let mut scale = GradScale { grads, factor: max_norm / (total + 1e-6) };
+        model.visit(&mut scale);
+    }
+    total
+}
+
+impl Ppo {
+    /// A fresh learner for the given sizes on `device` (an autodiff device).
+    pub fn new(cfg: PpoConfig, obs: usize, privileged: usize, actions: usize, seed: u64, device: Device) -> Self {
+        let mut rng = LearnerRng::new(seed);
+        let model = ActorCritic::new(&cfg.network, obs, privileged, actions, &mut rng, &device);
+        Self {
+            model: Some(model),
+            optim: Self::fresh_optimizer(),
+            learning_rate: cfg.learning_rate,
+            cfg,
+            rng,
+            device,
+            obs,
+            privileged,
+            actions,
+        }
+    }
+
+    /// Adam with PyTorch's ε (burn's default ε is 1e-5).
+    fn fresh_optimizer() -> ModuleOptimizer {
+        AdamConfig::new().with_epsilon(1e-8).init()
+    }
+
+    /// The actor-critic.
+    pub fn model(&self) -> &ActorCritic {
+        self.model.as_ref().expect("the model is only absent inside an optimiser step")
+    }
+
+    /// Replaces the actor-critic (checkpoint loading).
+    pub fn set_model(&mut self, model: ActorCritic) {
+        self.model = Some(model);
+    }
+
+    /// The optimiser (its state goes into checkpoints).
+    pub fn optimizer(&self) -> &ModuleOptimizer {
+        &self.optim
+    }
+
+    /// Replaces the optimiser state from a checkpoint record.
+    pub fn load_optimizer(&mut self, record: burn::optim::OptimizerRecord) {
+        self.optim = Self::fresh_optimizer().load_record(record);
+    }
+
+    /// Current action std per dimension.
+    pub fn action_std(&self) -> Vec<f32> {
+        to_vec(self.model().log_std.val().exp())
+    }
+
+    fn privileged_tensor(&self, data: &[f32], rows: usize, device: &Device) -> Option<Tensor<2>> {
+        (self.privileged > 0 && self.model().encoder.is_some())
+            .then(|| tensor2(data.to_vec(), rows, self.privileged, device))
+    }
+
+    /// Samples actions for a batch of (normalised) observations: a = (μ + σ·ε) ⊙ mask. Writes
+    /// actions, their log-probabilities over the unmasked dimensions, the means and values.
+    pub fn act(
+        &mut self,
+        obs: &[f32],
+        privileged: &[f32],
+        mask: &[f32],
+        actions: &mut [f32],
+        log_probs: &mut [f32],
+        means: &mut [f32],
+        values: &mut [f32],
+    ) {
+        let rows = obs.len() / self.obs;
+        let valid = self.model().valid();
+        let device = self.device.clone().inner();
+        let p = self.privileged_tensor(privileged, rows, &device);
+        let (mu, v) = valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
+        let mu = to_vec(mu);
+        let std = self.action_std();
+        values.copy_from_slice(&to_vec(v));
+        let a = self.actions;
+        for r in 0..rows {
+            let mut lp = 0.0;
+            for k in 0..a {
+                let i = r * a + k;
+                let m = mask[i];
+                let mean = mu[i] * m;
+                let act = (mean + std[k] * self.rng.normal()) * m;
+                means[i] = mean;
+                actions[i] = act;
+                if m != 0.0 {
+                    let z = (act - mean) / std[k];
+                    lp += -0.5 * z * z - std[k].ln() - LOG_SQRT_2PI;
+                }
+            }
+            log_probs[r] = lp;
+        }
+    }
+
+    /// Deterministic actions (the mean, masked) for evaluation.
+    pub fn act_mean(&self, obs: &[f32], privileged: &[f32], mask: &[f32], actions: &mut [f32]) {
+        let rows = obs.len() / self.obs;
+        let valid = self.model().valid();
+        let device = self.device.clone().inner();
+        let p = self.privileged_tensor(privileged, rows, &device);
+        let (mu, _) = valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
+        for (i, m) in to_vec(mu).into_iter().enumerate() {
+            actions[i] = m * mask[i];
+        }
+    }
+
+    /// V(s) for a batch (used to bootstrap the rollout's last step).
+    pub fn values(&self, obs: &[f32], privileged: &[f32]) -> Vec<f32> {
+        let rows = obs.len() / self.obs;
+        let valid = self.model().valid();
+        let device = self.device.clone().inner();
+        let p = self.privileged_tensor(privileged, rows, &device);
+        to_vec(valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p).1)
+    }
+
+    /// The PPO update over a rollout whose returns and advantages are computed.
+    pub fn update(&mut self, ro: &Rollout) -> UpdateStats {
+        let n = ro.len();
+        let batch = n / self.cfg.mini_batches.max(1);
+        let (d, pd, a) = (self.obs, self.privileged, self.actions);
+        let old_std = self.action_std();
+        let mut stats = UpdateStats::default();
+        let mut count = 0;
+        for _ in 0..self.cfg.epochs {
+            let order = self.rng.permutation(n);
+            for mb in order.chunks(batch).filter(|c| c.len() == batch) {
+                let gather = |src: &[f32], w: usize| -> Vec<f32> {
+                    let mut out = Vec::with_capacity(mb.len() * w);
+                    for &i in mb {
+                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
+                    }
+                    out
+                };
+                let dev = &self.device;
+                let rows = mb.len();
+                let obs = tensor2(gather(&ro.obs, d), rows, d, dev);
+                let privileged = (pd > 0 && self.model().encoder.is_some()).then(|| tensor2(gather(&ro.privileged, pd), rows, pd, dev));
+                let act = tensor2(gather(&ro.actions, a), rows, a, dev);
+                let mask = tensor2(gather(&ro.masks, a), rows, a, dev);
+                let old_lp = tensor2(gather(&ro.log_probs, 1), rows, 1, dev);
+                let adv = tensor2(gather(&ro.advantages, 1), rows, 1, dev);
+                let ret = tensor2(gather(&ro.returns, 1), rows, 1, dev);
+                let old_v = tensor2(gather(&ro.values, 1), rows, 1, dev);
+                let old_mu = gather(&ro.means, a);
+
+                let (mu, v) = self.model().forward(obs, privileged);
+                let log_std = self.model().log_std.val();
+                let log_prob = masked_log_prob(mu.clone(), log_std.clone(), act, mask.clone());
+                let entropy = ((log_std.unsqueeze::<2>() + 0.5 + LOG_SQRT_2PI) * mask.clone()).sum_dim(1).mean();
+                let mu = mu * mask;
+                let ratio = (log_prob - old_lp).exp();
+                let surrogate = adv.clone().neg() * ratio.clone();
+                let clipped = adv.neg() * ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip);
+                let policy_loss = surrogate.max_pair(clipped).mean();
+                let v_clipped = old_v.clone() + (v.clone() - old_v).clamp(-self.cfg.clip, self.cfg.clip);
+                let value_loss = (v - ret.clone()).square().max_pair((v_clipped - ret).square()).mean();
+                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+                    - entropy.clone().mul_scalar(self.cfg.entropy_coef);
+
+                // KL(old ‖ new) on this mini-batch, for the adaptive learning rate.
+                let new_mu = to_vec(mu.inner());
+                let new_std = self.action_std();
+                let mask_v = gather(&ro.masks, a);
+                let mut kl = 0.0f64;
+                for r in 0..rows {
+                    for k in 0..a {
+                        let i = r * a + k;
+                        if mask_v[i] != 0.0 {
+                            let (s0, s1) = (old_std[k] as f64, new_std[k] as f64);
+                            let dm = (old_mu[i] - new_mu[i]) as f64;
+                            kl += (s1 / s0).ln() + (s0 * s0 + dm * dm) / (2.0 * s1 * s1) - 0.5;
+                        }
+                    }
+                }
+                let kl = (kl / rows as f64) as f32;
+                if self.cfg.desired_kl > 0.0 {
+                    if kl > 2.0 * self.cfg.desired_kl {
+                        self.learning_rate = (self.learning_rate / 1.5).max(self.cfg.lr_bounds[0]);
+                    } else if kl < 0.5 * self.cfg.desired_kl && kl > 0.0 {
+                        self.learning_rate = (self.learning_rate * 1.5).min(self.cfg.lr_bounds[1]);
+                    }
+                }
+
+                let mut grads = GradientsParams::from_grads(loss.backward(), self.model());
+                clip_global_grad_norm(self.model(), &mut grads, self.cfg.max_grad_norm);
+                let model = self.model.take().expect("model present");
+                self.model = Some(self.optim.step(self.learning_rate, model, grads));
+
+                stats.policy_loss += to_vec(policy_loss.inner())[0];
+                stats.value_loss += to_vec(value_loss.inner())[0];
+                stats.entropy += to_vec(entropy.inner())[0];
+                stats.kl += kl;
+                count += 1;
+            }
+        }
+        let c = count.max(1) as f32;
+        stats.policy_loss /= c;
+        stats.value_loss /= c;
+        stats.entropy /= c;
+        stats.kl /= c;
+        stats.learning_rate = self.learning_rate;
+        let std = self.action_std();
+        stats.action_std = std.iter().sum::<f32>() / std.len() as f32;
+        stats
+    }
+}

@@ -1,0 +1,268 @@
+//! The on-policy runner (rsl_rl's `runners/on_policy_runner.py`): collect a rollout from a
+//! [`VecEnv`], compute GAE, update, and checkpoint exactly.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{Transition, VecEnv};
+use crate::normalizer::Normalizer;
+use crate::ppo::{Ppo, PpoConfig, UpdateStats};
+use crate::rng::LearnerRng;
+use crate::storage::Rollout;
+
+/// Errors reading or writing checkpoints.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The checkpoint is not one of ours or does not fit this learner.
+    #[error("{path}: {why}")]
+    Invalid {
+        /// The path.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+/// One iteration's figures.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct IterationStats {
+    /// Iteration number (1-based, after this iteration).
+    pub iteration: u64,
+    /// Mean reward per env step in the rollout.
+    pub mean_step_reward: f32,
+    /// Mean return of the episodes that ended during the rollout (None if none ended).
+    pub mean_episode_return: Option<f32>,
+    /// Mean length of those episodes, steps.
+    pub mean_episode_length: Option<f32>,
+    /// Episodes that ended.
+    pub episodes: usize,
+    /// The update's losses and learning rate.
+    pub update: UpdateStats,
+    /// Seconds collecting (env stepping and inference).
+    pub rollout_seconds: f64,
+    /// Seconds of which were policy inference.
+    pub inference_seconds: f64,
+    /// Seconds updating.
+    pub update_seconds: f64,
+    /// Env steps per second over the whole iteration.
+    pub steps_per_second: f64,
+}
+
+/// What a checkpoint holds besides the weights and the optimiser.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct LearnerState {
+    format: String,
+    iteration: u64,
+    learning_rate: f64,
+    rng: LearnerRng,
+    obs_normalizer: Option<Normalizer>,
+    privileged_normalizer: Option<Normalizer>,
+    config: PpoConfig,
+    sizes: [usize; 3],
+}
+
+const FORMAT: &str = "alam-ppo-checkpoint-1";
+
+/// Collects rollouts and updates a [`Ppo`] learner.
+pub struct Runner {
+    /// The learner.
+    pub ppo: Ppo,
+    /// Running observation statistics (None: no normalisation).
+    pub obs_normalizer: Option<Normalizer>,
+    /// Running privileged-observation statistics.
+    pub privileged_normalizer: Option<Normalizer>,
+    /// Completed iterations.
+    pub iteration: u64,
+    rollout: Rollout,
+    obs: Vec<f32>,
+    privileged: Vec<f32>,
+    mask: Vec<f32>,
+    actions: Vec<f32>,
+    transition: Transition,
+    episode_return: Vec<f32>,
+    episode_length: Vec<u32>,
+    sizes: [usize; 3],
+}
+
+impl Runner {
+    /// A runner for `env` with a fresh learner.
+    pub fn new(env: &impl VecEnv, cfg: PpoConfig, normalize: bool, seed: u64, device: Device) -> Self {
+        let (n, d, p, a) = (env.num_envs(), env.obs_size(), env.privileged_size(), env.action_size());
+        let steps = cfg.steps_per_env;
+        Self {
+            ppo: Ppo::new(cfg, d, p, a, seed, device),
+            obs_normalizer: normalize.then(|| Normalizer::new(d)),
+            privileged_normalizer: (normalize && p > 0).then(|| Normalizer::new(p)),
+            iteration: 0,
+            rollout: Rollout::new(steps, n, d, p, a),
+            obs: vec![0.0; n * d],
+            privileged: vec![0.0; n * p],
+            mask: vec![1.0; n * a],
+            actions: vec![0.0; n * a],
+            transition: Transition::new(n),
+            episode_return: vec![0.0; n],
+            episode_length: vec![0; n],
+            sizes: [d, p, a],
+        }
+    }
+
+    fn observe_normalized(&mut self, env: &mut impl VecEnv, update_stats: bool) {
+        env.observe(&mut self.obs, &mut self.privileged);
+        if let Some(nz) = &mut self.obs_normalizer {
+            if update_stats {
+                nz.update(&self.obs);
+            }
+            nz.normalize(&mut self.obs);
+        }
+        if let Some(nz) = &mut self.privileged_normalizer {
+            if update_stats {
+                nz.update(&self.privileged);
+            }
+            nz.normalize(&mut self.privileged);
+        }
+    }
+
+    /// One iteration: a rollout of `steps_per_env` steps, GAE, the PPO update.
+    pub fn iterate(&mut self, env: &mut impl VecEnv) -> IterationStats {
+        let t0 = Instant::now();
+        let mut inference = 0.0;
+        let [d, p, a] = self.sizes;
+        let n = env.num_envs();
+        let (gamma, lambda) = (self.ppo.cfg.gamma, self.ppo.cfg.lambda);
+        let mut finished = Vec::new();
+        let mut reward_sum = 0.0f64;
+        self.observe_normalized(env, true);
+        for t in 0..self.rollout.steps {
+            let ro = &mut self.rollout;
+            let (o, pr, ac) = (t * n * d, t * n * p, t * n * a);
+            ro.obs[o..o + n * d].copy_from_slice(&self.obs);
+            ro.privileged[pr..pr + n * p].copy_from_slice(&self.privileged);
+            env.action_mask(&mut self.mask);
+            ro.masks[ac..ac + n * a].copy_from_slice(&self.mask);
+            let ti = Instant::now();
+            self.ppo.act(
+                &self.obs,
+                &self.privileged,
+                &self.mask,
+                &mut self.actions,
+                &mut ro.log_probs[t * n..(t + 1) * n],
+                &mut ro.means[ac..ac + n * a],
+                &mut ro.values[t * n..(t + 1) * n],
+            );
+            inference += ti.elapsed().as_secs_f64();
+            ro.actions[ac..ac + n * a].copy_from_slice(&self.actions);
+            env.step(&self.actions, &mut self.transition);
+            for e in 0..n {
+                let i = t * n + e;
+                let r = self.transition.reward[e];
+                reward_sum += r as f64;
+                self.episode_return[e] += r;
+                self.episode_length[e] += 1;
+                // Bootstrap on time-outs, not on falls (rsl_rl: r += γ·V(s)).
+                ro.rewards[i] = r + if self.transition.timeout[e] { gamma * ro.values[i] } else { 0.0 };
+                ro.dones[i] = if self.transition.done[e] { 1.0 } else { 0.0 };
+                if self.transition.done[e] {
+                    finished.push((self.episode_return[e], self.episode_length[e]));
+                    self.episode_return[e] = 0.0;
+                    self.episode_length[e] = 0;
+                }
+            }
+            self.observe_normalized(env, true);
+        }
+        let ti = Instant::now();
+        let last = self.ppo.values(&self.obs, &self.privileged);
+        inference += ti.elapsed().as_secs_f64();
+        self.rollout.compute_returns(&last, gamma, lambda);
+        let rollout_seconds = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let update = self.ppo.update(&self.rollout);
+        let update_seconds = t1.elapsed().as_secs_f64();
+        self.iteration += 1;
+        let episodes = finished.len();
+        let mean = |f: &dyn Fn(&(f32, u32)) -> f32| (episodes > 0).then(|| finished.iter().map(f).sum::<f32>() / episodes as f32);
+        IterationStats {
+            iteration: self.iteration,
+            mean_step_reward: (reward_sum / self.rollout.len() as f64) as f32,
+            mean_episode_return: mean(&|e| e.0),
+            mean_episode_length: mean(&|e| e.1 as f32),
+            episodes,
+            update,
+            rollout_seconds,
+            inference_seconds: inference,
+            update_seconds,
+            steps_per_second: self.rollout.len() as f64 / (rollout_seconds + update_seconds),
+        }
+    }
+
+    /// Writes a checkpoint directory atomically: `dir.partial/` is filled, then renamed to `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| CheckpointError::Io { path, source }
+        };
+        let mut partial = dir.as_os_str().to_owned();
+        partial.push(".partial");
+        let partial = PathBuf::from(partial);
+        let _ = std::fs::remove_dir_all(&partial);
+        std::fs::create_dir_all(&partial).map_err(io(&partial))?;
+        let invalid = |why: String| CheckpointError::Invalid { path: partial.clone(), why };
+        self.ppo.model().clone().save_file(partial.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
+        self.ppo.optimizer().to_record().save(partial.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
+        let state = LearnerState {
+            format: FORMAT.into(),
+            iteration: self.iteration,
+            learning_rate: self.ppo.learning_rate,
+            rng: self.ppo.rng.clone(),
+            obs_normalizer: self.obs_normalizer.clone(),
+            privileged_normalizer: self.privileged_normalizer.clone(),
+            config: self.ppo.cfg.clone(),
+            sizes: self.sizes,
+        };
+        let json = serde_json::to_vec_pretty(&state).expect("state serialises");
+        std::fs::write(partial.join("state.json"), json).map_err(io(&partial))?;
+        if dir.exists() {
+            std::fs::remove_dir_all(dir).map_err(io(dir))?;
+        }
+        std::fs::rename(&partial, dir).map_err(io(dir))
+    }
+
+    /// Restores weights, optimiser, learning rate, normalisers, iteration and random stream.
+    pub fn load(&mut self, dir: &Path) -> Result<(), CheckpointError> {
+        let invalid = |why: String| CheckpointError::Invalid { path: dir.to_path_buf(), why };
+        let text = std::fs::read(dir.join("state.json"))
+            .map_err(|source| CheckpointError::Io { path: dir.join("state.json"), source })?;
+        let state: LearnerState =
+            serde_json::from_slice(&text).map_err(|e| invalid(format!("state.json is not a checkpoint: {e}")))?;
+        if state.format != FORMAT {
+            return Err(invalid(format!("format `{}`, expected `{FORMAT}`", state.format)));
+        }
+        if state.sizes != self.sizes {
+            return Err(invalid(format!(
+                "made for observation/privileged/action sizes {:?}, this learner has {:?}",
+                state.sizes, self.sizes
+            )));
+        }
+        let model = self.ppo.model().clone().try_load_file(dir.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
+        let record = burn::optim::OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
+        self.ppo.set_model(model);
+        self.ppo.load_optimizer(record);
+        self.ppo.learning_rate = state.learning_rate;
+        self.ppo.rng = state.rng;
+        self.obs_normalizer = state.obs_normalizer;
+        self.privileged_normalizer = state.privileged_normalizer;
+        self.iteration = state.iteration;
+        Ok(())
+    }
+}

@@ -1,0 +1,127 @@
+//! The learner: masked actions get exactly zero gradient, resume is exact, and PPO learns the
+//! Pendulum swing-up.
+
+use alam_ppo::modules::NetworkConfig;
+use alam_ppo::pendulum::Pendulum;
+use alam_ppo::ppo::masked_log_prob;
+use alam_ppo::{PpoConfig, Runner};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::{Device, Tensor, TensorData};
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+fn small(steps: usize) -> PpoConfig {
+    PpoConfig {
+        steps_per_env: steps,
+        network: NetworkConfig { actor_hidden: vec![32, 32], critic_hidden: vec![32, 32], ..NetworkConfig::default() },
+        ..PpoConfig::default()
+    }
+}
+
+#[test]
+fn masked_action_dimensions_get_exactly_zero_gradient() {
+    let dev = device();
+    let mu = Tensor::<2>::from_data(TensorData::new(vec![0.3, -0.2, 0.5, 0.1, 0.7, -0.4], [2, 3]), &dev).require_grad();
+    let log_std = Tensor::<1>::from_data(TensorData::new(vec![0.1, -0.3, 0.2], [3]), &dev).require_grad();
+    let act = Tensor::<2>::from_data(TensorData::new(vec![0.5, 0.0, 0.1, -0.2, 0.0, 0.3], [2, 3]), &dev);
+    let mask = Tensor::<2>::from_data(TensorData::new(vec![1.0, 0.0, 1.0, 1.0, 0.0, 1.0], [2, 3]), &dev);
+    let lp = masked_log_prob(mu.clone(), log_std.clone(), act, mask);
+    let grads = lp.sum().backward();
+    let g_mu: Vec<f32> = mu.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+    let g_std: Vec<f32> = log_std.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+    assert_eq!((g_mu[1], g_mu[4]), (0.0, 0.0), "masked column: {g_mu:?}");
+    assert!(g_mu[0] != 0.0 && g_mu[2] != 0.0 && g_mu[3] != 0.0 && g_mu[5] != 0.0, "{g_mu:?}");
+    assert_eq!(g_std[1], 0.0, "masked log σ: {g_std:?}");
+    assert!(g_std[0] != 0.0 && g_std[2] != 0.0);
+}
+
+/// Every float parameter, flattened, in visiting order.
+struct Flatten(Vec<f32>);
+
+impl ModuleVisitor for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.extend(param.val().into_data().try_to_vec::<f32>().unwrap());
+    }
+}
+
+fn weights(runner: &Runner) -> Vec<f32> {
+    let mut f = Flatten(Vec::new());
+    runner.ppo.model().visit(&mut f);
+    f.0
+}
+
+#[test]
+fn resume_is_exact() {
+    let dir = std::env::temp_dir().join(format!("alam-ppo-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut env_a = Pendulum::new(8, 3);
+    let mut straight = Runner::new(&env_a, small(16), true, 1, device());
+    for _ in 0..5 {
+        straight.iterate(&mut env_a);
+    }
+    let mut env_b = Pendulum::new(8, 3);
+    let mut first = Runner::new(&env_b, small(16), true, 1, device());
+    for _ in 0..3 {
+        first.iterate(&mut env_b);
+    }
+    first.save(&dir).unwrap();
+    assert!(!dir.with_extension("partial").exists());
+    drop(first);
+    let mut resumed = Runner::new(&env_b, small(16), true, 999, device());
+    resumed.load(&dir).unwrap();
+    assert_eq!(resumed.iteration, 3);
+    for _ in 0..2 {
+        resumed.iterate(&mut env_b);
+    }
+    let (w1, w2) = (weights(&straight), weights(&resumed));
+    let differing = w1.iter().zip(&w2).filter(|(a, b)| a != b).count();
+    assert_eq!(differing, 0, "3 + save + load + 2 ≠ 5 straight: {differing} of {} weights differ", w1.len());
+    assert_eq!(straight.ppo.learning_rate, resumed.ppo.learning_rate);
+    assert_eq!(straight.obs_normalizer, resumed.obs_normalizer);
+    // A corrupt checkpoint is a clear error naming the file.
+    let mut bad = Runner::new(&Pendulum::new(2, 0), small(16), false, 0, device());
+    std::fs::write(dir.join("state.json"), b"{ not json").unwrap();
+    let err = bad.load(&dir).unwrap_err().to_string();
+    assert!(err.contains("state.json"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+#[ignore = "trains for minutes; run with `cargo test -p alam-ppo -- --ignored`"]
+fn ppo_learns_the_pendulum_swing_up() {
+    let mut env = Pendulum::new(64, 7);
+    let cfg = PpoConfig {
+        steps_per_env: 200,
+        gamma: 0.95,
+        entropy_coef: 0.0,
+        epochs: 10,
+        mini_batches: 8,
+        network: NetworkConfig {
+            actor_hidden: vec![64, 64],
+            critic_hidden: vec![64, 64],
+            init_std: 1.0,
+            ..NetworkConfig::default()
+        },
+        ..PpoConfig::default()
+    };
+    let mut runner = Runner::new(&env, cfg, true, 7, device());
+    let t0 = std::time::Instant::now();
+    let mut returns = Vec::new();
+    for it in 0..150 {
+        let s = runner.iterate(&mut env);
+        let r = s.mean_episode_return.unwrap();
+        eprintln!("iteration {it}: return {r:.0}, std {:.2}, lr {:.1e}, {:.0} steps/s", s.update.action_std, s.update.learning_rate, s.steps_per_second);
+        returns.push(r);
+        let recent = &returns[returns.len().saturating_sub(3)..];
+        if returns.len() >= 3 && recent.iter().sum::<f32>() / 3.0 > -250.0 {
+            break;
+        }
+    }
+    let first = returns[0];
+    let last3 = returns[returns.len() - 3..].iter().sum::<f32>() / 3.0;
+    eprintln!("first {first:.0}, last three {last3:.0}, {} iterations, {:.0} s", returns.len(), t0.elapsed().as_secs_f64());
+    assert!(first < -900.0, "a random policy scores about −1200, got {first}");
+    assert!(last3 > -400.0, "PPO should beat −400, got {last3}");
+}
