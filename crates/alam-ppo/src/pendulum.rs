@@ -29,7 +29,8 @@ fn wrap(a: f32) -> f32 {
 impl Pendulum {
     /// `n` pendulums started at random angles and speeds.
     pub fn new(n: usize, seed: u64) -> Self {
-        let mut p = Self { theta: vec![0.0; n], theta_dot: vec![0.0; n], steps: vec![0; n], rng: StdRng::seed_from_u64(seed) };
+        let mut p =
+            Self { theta: vec![0.0; n], theta_dot: vec![0.0; n], steps: vec![0; n], rng: StdRng::seed_from_u64(seed) };
         for i in 0..n {
             p.reset(i);
         }

@@ -79,6 +79,18 @@ pub struct UpdateStats {
     pub action_std: f32,
 }
 
+/// Where [`Ppo::act`] writes, per row: actions, log-probabilities, means and values.
+pub struct ActOutput<'a> {
+    /// Sampled actions (masked), `rows × actions`.
+    pub actions: &'a mut [f32],
+    /// log π(a|s), `rows`.
+    pub log_probs: &'a mut [f32],
+    /// Action means (masked), `rows × actions`.
+    pub means: &'a mut [f32],
+    /// V(s), `rows`.
+    pub values: &'a mut [f32],
+}
+
 /// PPO state: the network, its optimiser, the learning rate and the learner's random stream.
 pub struct Ppo {
     /// The actor-critic (autodiff device); None only inside an optimiser step.
@@ -213,16 +225,8 @@ impl Ppo {
 
     /// Samples actions for a batch of (normalised) observations: a = (μ + σ·ε) ⊙ mask. Writes
     /// actions, their log-probabilities over the unmasked dimensions, the means and values.
-    pub fn act(
-        &mut self,
-        obs: &[f32],
-        privileged: &[f32],
-        mask: &[f32],
-        actions: &mut [f32],
-        log_probs: &mut [f32],
-        means: &mut [f32],
-        values: &mut [f32],
-    ) {
+    pub fn act(&mut self, obs: &[f32], privileged: &[f32], mask: &[f32], out: ActOutput) {
+        let ActOutput { actions, log_probs, means, values } = out;
         let rows = obs.len() / self.obs;
         let valid = self.model().valid();
         let device = self.device.clone().inner();
@@ -292,7 +296,8 @@ impl Ppo {
                 let dev = &self.device;
                 let rows = mb.len();
                 let obs = tensor2(gather(&ro.obs, d), rows, d, dev);
-                let privileged = (pd > 0 && self.model().encoder.is_some()).then(|| tensor2(gather(&ro.privileged, pd), rows, pd, dev));
+                let privileged = (pd > 0 && self.model().encoder.is_some())
+                    .then(|| tensor2(gather(&ro.privileged, pd), rows, pd, dev));
                 let act = tensor2(gather(&ro.actions, a), rows, a, dev);
                 let mask = tensor2(gather(&ro.masks, a), rows, a, dev);
                 let old_lp = tensor2(gather(&ro.log_probs, 1), rows, 1, dev);

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{Transition, VecEnv};
 use crate::normalizer::Normalizer;
-use crate::ppo::{Ppo, PpoConfig, UpdateStats};
+use crate::ppo::{ActOutput, Ppo, PpoConfig, UpdateStats};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
 
@@ -156,10 +156,12 @@ impl Runner {
                 &self.obs,
                 &self.privileged,
                 &self.mask,
-                &mut self.actions,
-                &mut ro.log_probs[t * n..(t + 1) * n],
-                &mut ro.means[ac..ac + n * a],
-                &mut ro.values[t * n..(t + 1) * n],
+                ActOutput {
+                    actions: &mut self.actions,
+                    log_probs: &mut ro.log_probs[t * n..(t + 1) * n],
+                    means: &mut ro.means[ac..ac + n * a],
+                    values: &mut ro.values[t * n..(t + 1) * n],
+                },
             );
             inference += ti.elapsed().as_secs_f64();
             ro.actions[ac..ac + n * a].copy_from_slice(&self.actions);
@@ -191,7 +193,9 @@ impl Runner {
         let update_seconds = t1.elapsed().as_secs_f64();
         self.iteration += 1;
         let episodes = finished.len();
-        let mean = |f: &dyn Fn(&(f32, u32)) -> f32| (episodes > 0).then(|| finished.iter().map(f).sum::<f32>() / episodes as f32);
+        let mean = |f: &dyn Fn(&(f32, u32)) -> f32| {
+            (episodes > 0).then(|| finished.iter().map(f).sum::<f32>() / episodes as f32)
+        };
         IterationStats {
             iteration: self.iteration,
             mean_step_reward: (reward_sum / self.rollout.len() as f64) as f32,
@@ -254,7 +258,8 @@ impl Runner {
                 state.sizes, self.sizes
             )));
         }
-        let model = self.ppo.model().clone().try_load_file(dir.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
+        let model =
+            self.ppo.model().clone().try_load_file(dir.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
         let record = burn::optim::OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
         self.ppo.set_model(model);
         self.ppo.load_optimizer(record);
