@@ -12,6 +12,48 @@ use serde::Serialize;
 pub enum BenchCommand {
     /// The Go1 standing under PD with zero action, stepped in parallel.
     Sim(SimBenchArgs),
+    /// PPO update samples/s and actor inference time for the paper's network (CPU backend).
+    Learner(LearnerBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct LearnerBenchArgs {
+    /// Timed repeats; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Mini-batch sizes to measure.
+    #[arg(long, value_delimiter = ',', default_value = "24576,4096")]
+    mini_batch: Vec<usize>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.repeats >= 1, "--repeats must be ≥ 1, got {}", a.repeats);
+    anyhow::ensure!(a.mini_batch.iter().all(|&m| m >= 1), "--mini-batch sizes must be ≥ 1, got {:?}", a.mini_batch);
+    let obs = alam_task::ObsLayout::locomotion().size();
+    let cfg = alam_ppo::PpoConfig::default();
+    let device = burn::tensor::Device::flex().autodiff();
+    let r = alam_ppo::bench::bench_learner(&cfg, obs, alam_robot::NUM_JOINTS, &a.mini_batch, 4096, a.repeats, device);
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("learner: PPO update on the Flex CPU backend ({}), median of {}", r.network, a.repeats);
+        println!("{:>10} {:>12} {:>8} {:>9} {:>10}", "mini-batch", "samples/s", "forward", "backward", "optimizer");
+        for u in &r.updates {
+            println!(
+                "{:>10} {:>12.0} {:>7.0}% {:>8.0}% {:>9.0}%",
+                u.mini_batch,
+                u.samples_per_second,
+                100.0 * u.forward_share,
+                100.0 * u.backward_share,
+                100.0 * u.optimizer_share
+            );
+        }
+        println!("actor inference at batch {}: {:.1} ms", r.inference_batch, r.inference_ms);
+    }
+    Ok(())
 }
 
 #[derive(Args, Debug)]
@@ -70,7 +112,10 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 pub fn run(cmd: BenchCommand, model: RobotModel) -> anyhow::Result<()> {
-    let BenchCommand::Sim(a) = cmd;
+    let a = match cmd {
+        BenchCommand::Sim(a) => a,
+        BenchCommand::Learner(a) => return run_learner(a),
+    };
     anyhow::ensure!(a.envs >= 1, "--envs must be ≥ 1, got {}", a.envs);
     anyhow::ensure!(a.seconds > 0.0, "--seconds must be > 0, got {}", a.seconds);
     anyhow::ensure!(a.repeats >= 1, "--repeats must be ≥ 1, got {}", a.repeats);

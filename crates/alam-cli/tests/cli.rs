@@ -123,3 +123,17 @@ fn obs_layout_prints_every_policy_input() {
     let sizes: u64 = v[0]["terms"].as_array().unwrap().iter().map(|t| t["size"].as_u64().unwrap()).sum();
     assert_eq!(sizes, 65);
 }
+
+#[test]
+fn bench_learner_reports_update_speed_and_its_split() {
+    let out = alam(&["bench", "learner", "--mini-batch", "256", "--repeats", "1", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let u = &v["updates"][0];
+    assert_eq!(u["mini_batch"], 256);
+    assert!(u["samples_per_second"].as_f64().unwrap() > 0.0);
+    let shares: f64 =
+        ["forward_share", "backward_share", "optimizer_share"].iter().map(|k| u[k].as_f64().unwrap()).sum();
+    assert!((shares - 1.0).abs() < 1e-6, "{u}");
+    assert!(v["inference_ms"].as_f64().unwrap() > 0.0);
+}

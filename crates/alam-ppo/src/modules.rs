@@ -115,6 +115,11 @@ impl ActorCritic {
         }
     }
 
+    /// Action means only (deployment and eval: no critic).
+    pub fn actor_forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>) -> Tensor<2> {
+        self.actor.forward(self.input(obs, privileged))
+    }
+
     /// Action means and values for a batch.
     pub fn forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>) -> (Tensor<2>, Tensor<2>) {
         let x = self.input(obs, privileged);

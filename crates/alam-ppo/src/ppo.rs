@@ -77,6 +77,12 @@ pub struct UpdateStats {
     pub learning_rate: f64,
     /// Mean action std.
     pub action_std: f32,
+    /// Seconds in the forward pass and loss (all mini-batches).
+    pub forward_seconds: f64,
+    /// Seconds in the backward pass and the gradient clip.
+    pub backward_seconds: f64,
+    /// Seconds in the optimiser step.
+    pub optimizer_seconds: f64,
 }
 
 /// Where [`Ppo::act`] writes, per row: actions, log-probabilities, means and values.
@@ -260,7 +266,7 @@ impl Ppo {
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        let (mu, _) = valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
+        let mu = valid.actor_forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
         for (i, m) in to_vec(mu).into_iter().enumerate() {
             actions[i] = m * mask[i];
         }
@@ -293,6 +299,7 @@ impl Ppo {
                     }
                     out
                 };
+                let t_forward = std::time::Instant::now();
                 let dev = &self.device;
                 let rows = mb.len();
                 let obs = tensor2(gather(&ro.obs, d), rows, d, dev);
@@ -344,10 +351,15 @@ impl Ppo {
                     }
                 }
 
+                stats.forward_seconds += t_forward.elapsed().as_secs_f64();
+                let t_backward = std::time::Instant::now();
                 let mut grads = GradientsParams::from_grads(loss.backward(), self.model());
                 clip_global_grad_norm(self.model(), &mut grads, self.cfg.max_grad_norm);
+                stats.backward_seconds += t_backward.elapsed().as_secs_f64();
+                let t_step = std::time::Instant::now();
                 let model = self.model.take().expect("model present");
                 self.model = Some(self.optim.step(self.learning_rate, model, grads));
+                stats.optimizer_seconds += t_step.elapsed().as_secs_f64();
 
                 stats.policy_loss += to_vec(policy_loss.inner())[0];
                 stats.value_loss += to_vec(value_loss.inner())[0];
