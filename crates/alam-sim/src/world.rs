@@ -38,7 +38,7 @@ impl DomainParams {
 
     /// Draws parameters uniformly from the configured ranges.
     pub fn sample(cfg: &RandomizationConfig, rng: &mut impl Rng) -> Self {
-        let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
+        let mut u = |r: [f32; 2]| uniform(rng, r[0], r[1]);
         let payload = u(cfg.payload);
         let friction = u(cfg.friction);
         let mut motor_strength = [1.0; NUM_JOINTS];
@@ -612,7 +612,7 @@ impl Go1World {
     }
 }
 
-/// Draws a random unit-interval sample (helper for resets).
+/// Uniform in [lo, hi), or `lo` when the range is empty (a fixed value in config).
 pub(crate) fn uniform(rng: &mut impl Rng, lo: f32, hi: f32) -> f32 {
     if lo < hi { rng.random_range(lo..hi) } else { lo }
 }
