@@ -1,5 +1,6 @@
 //! PPO for alam, in burn: trains any [`VecEnv`]; it never sees the robot.
 
+pub mod adaptation;
 pub mod bench;
 pub mod env;
 pub mod modules;

@@ -9,7 +9,7 @@ use crate::rng::LearnerRng;
 
 /// A linear layer initialised as PyTorch's default (U(−1/√in, 1/√in) for weight and bias),
 /// drawn from our own stream so the same seed gives the same network.
-fn linear(input: usize, output: usize, rng: &mut LearnerRng, device: &Device) -> Linear {
+pub(crate) fn linear(input: usize, output: usize, rng: &mut LearnerRng, device: &Device) -> Linear {
     let k = 1.0 / (input as f64).sqrt();
     let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| ((2.0 * rng.uniform() - 1.0) * k) as f32).collect() };
     let weight = Tensor::<2>::from_data(TensorData::new(draw(input * output), [input, output]), device);
@@ -113,6 +113,11 @@ impl ActorCritic {
             (Some(enc), Some(p)) => Tensor::cat(vec![obs, enc.forward(p)], 1),
             _ => obs,
         }
+    }
+
+    /// Action means from observations and a given latent (the student's ẑ instead of z).
+    pub fn actor_with_latent(&self, obs: Tensor<2>, latent: Tensor<2>) -> Tensor<2> {
+        self.actor.forward(Tensor::cat(vec![obs, latent], 1))
     }
 
     /// Action means only (deployment and eval: no critic).

@@ -272,6 +272,26 @@ impl Ppo {
         }
     }
 
+    /// The teacher's latent z = μ_pr(privileged), `rows × latent` (empty without an encoder).
+    pub fn teacher_latent(&self, privileged: &[f32]) -> Vec<f32> {
+        let Some(enc) = self.model().encoder.as_ref() else { return Vec::new() };
+        let rows = privileged.len() / self.privileged.max(1);
+        let device = self.device.clone().inner();
+        to_vec(enc.valid().forward(tensor2(privileged.to_vec(), rows, self.privileged, &device)))
+    }
+
+    /// Mean actions (masked) with `latent` in place of the encoder's z: the policy running on
+    /// the adaptation module's ẑ.
+    pub fn act_mean_with_latent(&self, obs: &[f32], latent: &[f32], mask: &[f32], actions: &mut [f32]) {
+        let rows = obs.len() / self.obs;
+        let device = self.device.clone().inner();
+        let z = tensor2(latent.to_vec(), rows, latent.len() / rows.max(1), &device);
+        let mu = self.model().valid().actor_with_latent(tensor2(obs.to_vec(), rows, self.obs, &device), z);
+        for (i, m) in to_vec(mu).into_iter().enumerate() {
+            actions[i] = m * mask[i];
+        }
+    }
+
     /// V(s) for a batch (used to bootstrap the rollout's last step).
     pub fn values(&self, obs: &[f32], privileged: &[f32]) -> Vec<f32> {
         let rows = obs.len() / self.obs;

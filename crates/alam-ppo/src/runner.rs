@@ -8,6 +8,7 @@ use burn::module::Module;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
+use crate::adaptation::AdaptationTrainer;
 use crate::env::{Transition, VecEnv};
 use crate::normalizer::Normalizer;
 use crate::ppo::{ActOutput, Ppo, PpoConfig, UpdateStats};
@@ -208,6 +209,27 @@ impl Runner {
             update_seconds,
             steps_per_second: self.rollout.len() as f64 / (rollout_seconds + update_seconds),
         }
+    }
+
+    /// Trains the adaptation module for `steps` steps: the policy acts (mean actions) with ẑ
+    /// from `trainer`, and ẑ regresses onto the frozen encoder's z on the states it visits
+    /// (DAgger-style). Returns the mean regression loss.
+    pub fn adapt(&mut self, env: &mut impl VecEnv, trainer: &mut AdaptationTrainer, steps: usize) -> f32 {
+        let n = env.num_envs();
+        let mut fresh = vec![true; n];
+        let mut total = 0.0;
+        for _ in 0..steps {
+            self.observe_normalized(env, false);
+            trainer.push(&self.obs, &fresh);
+            let z = self.ppo.teacher_latent(&self.privileged);
+            let z_hat = trainer.predict();
+            total += trainer.regress(&z);
+            env.action_mask(&mut self.mask);
+            self.ppo.act_mean_with_latent(&self.obs, &z_hat, &self.mask, &mut self.actions);
+            env.step(&self.actions, &mut self.transition);
+            fresh.copy_from_slice(&self.transition.done);
+        }
+        total / steps.max(1) as f32
     }
 
     /// Writes a checkpoint directory atomically: `dir.partial/` is filled, then renamed to `dir`.
