@@ -2,6 +2,7 @@
 
 mod bench;
 mod play;
+mod train;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,6 +28,8 @@ enum Command {
         #[command(subcommand)]
         what: bench::BenchCommand,
     },
+    /// Train the locomotion policy, its adaptation module, then the manipulation & base-command policy.
+    Train(train::TrainArgs),
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
     /// Print the observation layouts (term, offset, size, scale, noise) of every policy input.
@@ -67,6 +70,7 @@ fn main() -> ExitCode {
     let result = load_model(cli.urdf.as_ref()).and_then(|model| match cli.command {
         Command::Bench { what } => bench::run(what, model),
         Command::Play(args) => play::run(args, model),
+        Command::Train(args) => train::run(args, model),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });
     match result {

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use alam_robot::{RobotModel, Shape};
 use foxglove::messages::{
-    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose, Quaternion, SceneEntity,
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Log, Pose, Quaternion, SceneEntity,
     SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapWriter, McapWriterHandle, RawChannel, Schema};
@@ -43,6 +43,8 @@ pub enum LogError {
 pub const TOPIC_SCENE: &str = "/robot/scene";
 /// Topic of the per-step link frames.
 pub const TOPIC_TF: &str = "/tf";
+/// Topic of the text log (`foxglove.Log`).
+pub const TOPIC_LOG: &str = "/log";
 
 /// An open MCAP log.
 pub struct McapLog {
@@ -50,6 +52,7 @@ pub struct McapLog {
     handle: McapWriterHandle<BufWriter<File>>,
     tf: Channel<FrameTransforms>,
     scene: Channel<SceneUpdate>,
+    text: Channel<Log>,
     json: BTreeMap<String, Arc<RawChannel>>,
     partial: PathBuf,
     path: PathBuf,
@@ -99,7 +102,8 @@ impl McapLog {
             .map_err(|source| LogError::Mcap { path: partial.clone(), source })?;
         let tf = ctx.channel_builder(TOPIC_TF).build::<FrameTransforms>();
         let scene = ctx.channel_builder(TOPIC_SCENE).build::<SceneUpdate>();
-        Ok(Self { ctx, handle, tf, scene, json: BTreeMap::new(), partial, path: path.to_path_buf() })
+        let text = ctx.channel_builder(TOPIC_LOG).build::<Log>();
+        Ok(Self { ctx, handle, tf, scene, text, json: BTreeMap::new(), partial, path: path.to_path_buf() })
     }
 
     /// Logs the robot's collision geometry for envs `0..num_envs`, each link in its own frame.
@@ -191,6 +195,23 @@ impl McapLog {
         self.tf.log_with_time(&FrameTransforms { transforms }, ns(t));
     }
 
+    /// Logs env `env`'s goal (its origin's frame) as a red sphere of 4 cm radius at time `t`.
+    pub fn log_goal(&self, env: usize, goal: nalgebra::Vector3<f32>, t: f64) {
+        let sphere = SpherePrimitive {
+            pose: Some(pose(&Isometry3::translation(goal.x, goal.y, goal.z))),
+            size: Some(Vector3 { x: 0.08, y: 0.08, z: 0.08 }),
+            color: Some(Color { r: 0.9, g: 0.15, b: 0.1, a: 1.0 }),
+        };
+        let entity = SceneEntity {
+            timestamp: Some(stamp(t)),
+            frame_id: format!("env{env}"),
+            id: format!("env{env}/goal"),
+            spheres: vec![sphere],
+            ..Default::default()
+        };
+        self.scene.log_with_time(&SceneUpdate { deletions: vec![], entities: vec![entity] }, ns(t));
+    }
+
     /// Logs a JSON value on `topic`, whose channel is created with `schema` (a jsonschema) on first use.
     pub fn log_json(&mut self, topic: &str, schema: &serde_json::Value, value: &serde_json::Value, t: f64) {
         let ctx = &self.ctx;
@@ -203,6 +224,21 @@ impl McapLog {
         });
         let bytes = serde_json::to_vec(value).expect("JSON values serialise");
         ch.log_with_meta(&bytes, foxglove::PartialMetadata::with_log_time(ns(t)));
+    }
+
+    /// Logs a line of text at info level (or warning) on [`TOPIC_LOG`].
+    pub fn log_text(&self, message: &str, warning: bool, t: f64) {
+        let level =
+            if warning { foxglove::messages::log::Level::Warning } else { foxglove::messages::log::Level::Info };
+        let msg = Log {
+            timestamp: Some(stamp(t)),
+            level: level as i32,
+            message: message.to_string(),
+            name: "alam".into(),
+            file: String::new(),
+            line: 0,
+        };
+        self.text.log_with_time(&msg, ns(t));
     }
 
     /// Writes an MCAP metadata record.

@@ -9,7 +9,9 @@ use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
+use crate::checkpoint::{CheckpointError, read_json, write_dir_atomically, write_json};
 use crate::modules::{Mlp, linear};
 use crate::rng::LearnerRng;
 
@@ -132,17 +134,94 @@ impl AdaptationModule {
     }
 }
 
+/// The last H observations of every env, oldest first (`envs × H × step`), φ's input.
+#[derive(Clone, Debug)]
+pub struct ObsHistory {
+    data: Vec<f32>,
+    envs: usize,
+    history: usize,
+    step: usize,
+}
+
+impl ObsHistory {
+    /// Empty (zero) histories of `history` steps of `step` values for `envs` envs.
+    pub fn new(envs: usize, history: usize, step: usize) -> Self {
+        Self { data: vec![0.0; envs * history * step], envs, history, step }
+    }
+
+    /// Appends each env's newest observation (`envs × step`); an env whose episode just began
+    /// (`reset`) starts from an empty (zero) history.
+    pub fn push(&mut self, obs: &[f32], reset: &[bool]) {
+        let (h, s) = (self.history, self.step);
+        for e in 0..self.envs {
+            let hist = &mut self.data[e * h * s..(e + 1) * h * s];
+            if reset[e] {
+                hist.fill(0.0);
+            }
+            hist.copy_within(s.., 0);
+            hist[(h - 1) * s..].copy_from_slice(&obs[e * s..(e + 1) * s]);
+        }
+    }
+
+    /// Empties every history.
+    pub fn clear(&mut self) {
+        self.data.fill(0.0);
+    }
+
+    /// The histories as a `[envs, H, step]` tensor.
+    pub fn tensor(&self, device: &Device) -> Tensor<3> {
+        Tensor::from_data(TensorData::new(self.data.clone(), [self.envs, self.history, self.step]), device)
+    }
+}
+
+/// What an adaptation checkpoint holds besides the weights and the optimiser.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct AdaptationState {
+    format: String,
+    iteration: u64,
+    config: AdaptationConfig,
+    step: usize,
+    latent: usize,
+}
+
+const FORMAT: &str = "alam-adaptation-checkpoint-1";
+
+/// Restores φ alone from a checkpoint directory (for running the policy), with its settings
+/// and step size.
+pub fn load_module(dir: &Path, device: &Device) -> Result<(AdaptationModule, AdaptationConfig), CheckpointError> {
+    let state = read_state(dir)?;
+    let mut rng = LearnerRng::new(0);
+    let module = AdaptationModule::new(&state.config, state.step, state.latent, &mut rng, device)
+        .try_load_file(dir.join("module.bpk"))
+        .map_err(|e| CheckpointError::Invalid { path: dir.join("module.bpk"), why: e.to_string() })?;
+    Ok((module, state.config))
+}
+
+fn read_state(dir: &Path) -> Result<AdaptationState, CheckpointError> {
+    let state: AdaptationState = read_json(&dir.join("state.json"))?;
+    if state.format != FORMAT {
+        return Err(CheckpointError::Invalid {
+            path: dir.join("state.json"),
+            why: format!("format `{}`, expected `{FORMAT}`", state.format),
+        });
+    }
+    Ok(state)
+}
+
 /// φ, its optimiser and the per-env histories it reads.
 pub struct AdaptationTrainer {
     module: Option<AdaptationModule>,
     optim: ModuleOptimizer,
     cfg: AdaptationConfig,
-    /// `envs × H × step`, oldest first.
-    history: Vec<f32>,
+    history: ObsHistory,
+    /// Envs whose next observation begins a new episode.
+    fresh: Vec<bool>,
     envs: usize,
     step: usize,
     latent: usize,
     device: Device,
+    /// Completed training iterations (kept in checkpoints).
+    pub iteration: u64,
 }
 
 impl AdaptationTrainer {
@@ -153,12 +232,14 @@ impl AdaptationTrainer {
         Self {
             module: Some(module),
             optim: AdamConfig::new().with_epsilon(1e-8).init(),
-            history: vec![0.0; envs * cfg.history * step],
+            history: ObsHistory::new(envs, cfg.history, step),
+            fresh: vec![true; envs],
             cfg,
             envs,
             step,
             latent,
             device,
+            iteration: 0,
         }
     }
 
@@ -167,39 +248,81 @@ impl AdaptationTrainer {
         self.module.as_ref().expect("present outside a step")
     }
 
-    /// Appends each env's newest observation; an env whose episode just began (`reset`)
+    /// The settings.
+    pub fn config(&self) -> &AdaptationConfig {
+        &self.cfg
+    }
+
+    /// Appends each env's newest observation; an env marked done since its last observation
     /// starts from an empty (zero) history.
-    pub fn push(&mut self, obs: &[f32], reset: &[bool]) {
-        let (h, s) = (self.cfg.history, self.step);
-        for e in 0..self.envs {
-            let hist = &mut self.history[e * h * s..(e + 1) * h * s];
-            if reset[e] {
-                hist.fill(0.0);
-            }
-            hist.copy_within(s.., 0);
-            hist[(h - 1) * s..].copy_from_slice(&obs[e * s..(e + 1) * s]);
+    pub fn push_observation(&mut self, obs: &[f32]) {
+        self.history.push(obs, &self.fresh);
+        self.fresh.fill(false);
+    }
+
+    /// Marks the envs whose episode ended (their next observation starts a new history).
+    pub fn mark_done(&mut self, done: &[bool]) {
+        for (f, &d) in self.fresh.iter_mut().zip(done) {
+            *f |= d;
         }
     }
 
-    fn history_tensor(&self, device: &Device) -> Tensor<3> {
-        Tensor::from_data(TensorData::new(self.history.clone(), [self.envs, self.cfg.history, self.step]), device)
+    /// Empties every env's history (the envs were rebuilt).
+    pub fn clear_history(&mut self) {
+        self.history.clear();
+        self.fresh.fill(true);
     }
 
     /// ẑ for every env from its current history (`envs × latent`).
     pub fn predict(&self) -> Vec<f32> {
         let device = self.device.clone().inner();
-        self.module().valid().forward(self.history_tensor(&device)).into_data().try_to_vec::<f32>().expect("f32")
+        self.module().valid().forward(self.history.tensor(&device)).into_data().try_to_vec::<f32>().expect("f32")
     }
 
     /// One regression step on ‖ẑ − sg(z)‖² over every env; returns the loss before the step.
     pub fn regress(&mut self, teacher: &[f32]) -> f32 {
         let z = Tensor::<2>::from_data(TensorData::new(teacher.to_vec(), [self.envs, self.latent]), &self.device);
-        let z_hat = self.module().forward(self.history_tensor(&self.device));
+        let z_hat = self.module().forward(self.history.tensor(&self.device));
         let loss = (z_hat - z).square().mean();
         let value = loss.clone().inner().into_data().try_to_vec::<f32>().expect("f32")[0];
         let grads = GradientsParams::from_grads(loss.backward(), self.module());
         let module = self.module.take().expect("present");
         self.module = Some(self.optim.step(self.cfg.learning_rate, module, grads));
         value
+    }
+
+    /// Writes φ, its optimiser and the iteration to `dir`, atomically.
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        write_dir_atomically(dir, |partial| {
+            let invalid = |why: String| CheckpointError::Invalid { path: partial.to_path_buf(), why };
+            self.module().clone().save_file(partial.join("module.bpk")).map_err(|e| invalid(e.to_string()))?;
+            self.optim.to_record().save(partial.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
+            let state = AdaptationState {
+                format: FORMAT.into(),
+                iteration: self.iteration,
+                config: self.cfg.clone(),
+                step: self.step,
+                latent: self.latent,
+            };
+            write_json(&partial.join("state.json"), &state)
+        })
+    }
+
+    /// Restores φ, its optimiser and the iteration from `dir`.
+    pub fn load(&mut self, dir: &Path) -> Result<(), CheckpointError> {
+        let invalid = |why: String| CheckpointError::Invalid { path: dir.to_path_buf(), why };
+        let state = read_state(dir)?;
+        if state.config != self.cfg || state.step != self.step || state.latent != self.latent {
+            return Err(invalid(format!(
+                "made for {:?} with step {} and latent {}, this trainer has {:?}, {}, {}",
+                state.config, state.step, state.latent, self.cfg, self.step, self.latent
+            )));
+        }
+        let module = self.module().clone().try_load_file(dir.join("module.bpk")).map_err(|e| invalid(e.to_string()))?;
+        let record = burn::optim::OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
+        self.module = Some(module);
+        self.optim = AdamConfig::new().with_epsilon(1e-8).init().load_record(record);
+        self.iteration = state.iteration;
+        Ok(())
     }
 }

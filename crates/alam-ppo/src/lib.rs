@@ -2,6 +2,7 @@
 
 pub mod adaptation;
 pub mod bench;
+pub mod checkpoint;
 pub mod env;
 pub mod modules;
 pub mod normalizer;
@@ -10,7 +11,9 @@ pub mod ppo;
 pub mod rng;
 pub mod runner;
 pub mod storage;
+pub mod student;
 
+pub use checkpoint::CheckpointError;
 pub use env::{Transition, VecEnv};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
-pub use runner::{CheckpointError, IterationStats, Runner};
+pub use runner::{IterationStats, Runner};

@@ -24,6 +24,11 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// The linear layers, input first (ELU between consecutive ones).
+    pub fn layers(&self) -> &[Linear] {
+        &self.layers
+    }
+
     /// Layers `input → hidden… → output`.
     pub fn new(input: usize, hidden: &[usize], output: usize, rng: &mut LearnerRng, device: &Device) -> Self {
         let mut sizes = vec![input];
@@ -61,7 +66,7 @@ pub struct ActorCritic {
 
 /// Sizes of an [`ActorCritic`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
     /// Actor hidden sizes (paper: [512, 256, 128]).
     pub actor_hidden: Vec<usize>,

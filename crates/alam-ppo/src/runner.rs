@@ -1,7 +1,7 @@
 //! The on-policy runner (rsl_rl's `runners/on_policy_runner.py`): collect a rollout from a
 //! [`VecEnv`], compute GAE, update, and checkpoint exactly.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use burn::module::Module;
@@ -9,32 +9,12 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::adaptation::AdaptationTrainer;
+use crate::checkpoint::{CheckpointError, read_json, write_dir_atomically};
 use crate::env::{Transition, VecEnv};
 use crate::normalizer::Normalizer;
 use crate::ppo::{ActOutput, Ppo, PpoConfig, UpdateStats};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
-
-/// Errors reading or writing checkpoints.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// File system.
-    #[error("{path}: {source}")]
-    Io {
-        /// The path.
-        path: PathBuf,
-        /// The error.
-        source: std::io::Error,
-    },
-    /// The checkpoint is not one of ours or does not fit this learner.
-    #[error("{path}: {why}")]
-    Invalid {
-        /// The path.
-        path: PathBuf,
-        /// What is wrong.
-        why: String,
-    },
-}
 
 /// One iteration's figures.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -76,6 +56,17 @@ struct LearnerState {
 
 const FORMAT: &str = "alam-ppo-checkpoint-1";
 
+fn read_state(dir: &Path) -> Result<LearnerState, CheckpointError> {
+    let state: LearnerState = read_json(&dir.join("state.json"))?;
+    if state.format != FORMAT {
+        return Err(CheckpointError::Invalid {
+            path: dir.join("state.json"),
+            why: format!("format `{}`, expected `{FORMAT}`", state.format),
+        });
+    }
+    Ok(state)
+}
+
 /// Collects rollouts and updates a [`Ppo`] learner.
 pub struct Runner {
     /// The learner.
@@ -100,7 +91,14 @@ pub struct Runner {
 impl Runner {
     /// A runner for `env` with a fresh learner.
     pub fn new(env: &impl VecEnv, cfg: PpoConfig, normalize: bool, seed: u64, device: Device) -> Self {
-        let (n, d, p, a) = (env.num_envs(), env.obs_size(), env.privileged_size(), env.action_size());
+        let sizes = [env.obs_size(), env.privileged_size(), env.action_size()];
+        Self::with_sizes(env.num_envs(), sizes, cfg, normalize, seed, device)
+    }
+
+    /// A runner with a fresh learner for `n` envs of the given observation, privileged and
+    /// action sizes.
+    pub fn with_sizes(n: usize, sizes: [usize; 3], cfg: PpoConfig, normalize: bool, seed: u64, device: Device) -> Self {
+        let [d, p, a] = sizes;
         let steps = cfg.steps_per_env;
         Self {
             ppo: Ppo::new(cfg, d, p, a, seed, device),
@@ -115,8 +113,19 @@ impl Runner {
             transition: Transition::new(n),
             episode_return: vec![0.0; n],
             episode_length: vec![0; n],
-            sizes: [d, p, a],
+            sizes,
         }
+    }
+
+    /// Observation, privileged and action sizes.
+    pub fn sizes(&self) -> [usize; 3] {
+        self.sizes
+    }
+
+    /// Forgets the running episode returns and lengths (the envs were rebuilt).
+    pub fn reset_episodes(&mut self) {
+        self.episode_return.fill(0.0);
+        self.episode_length.fill(0);
     }
 
     fn observe_normalized(&mut self, env: &mut impl VecEnv, update_stats: bool) {
@@ -213,67 +222,76 @@ impl Runner {
 
     /// Trains the adaptation module for `steps` steps: the policy acts (mean actions) with ẑ
     /// from `trainer`, and ẑ regresses onto the frozen encoder's z on the states it visits
-    /// (DAgger-style). Returns the mean regression loss.
+    /// (DAgger-style). Histories carry over between calls. Returns the mean regression loss.
     pub fn adapt(&mut self, env: &mut impl VecEnv, trainer: &mut AdaptationTrainer, steps: usize) -> f32 {
-        let n = env.num_envs();
-        let mut fresh = vec![true; n];
         let mut total = 0.0;
         for _ in 0..steps {
             self.observe_normalized(env, false);
-            trainer.push(&self.obs, &fresh);
+            trainer.push_observation(&self.obs);
             let z = self.ppo.teacher_latent(&self.privileged);
             let z_hat = trainer.predict();
             total += trainer.regress(&z);
             env.action_mask(&mut self.mask);
             self.ppo.act_mean_with_latent(&self.obs, &z_hat, &self.mask, &mut self.actions);
             env.step(&self.actions, &mut self.transition);
-            fresh.copy_from_slice(&self.transition.done);
+            trainer.mark_done(&self.transition.done);
         }
         total / steps.max(1) as f32
     }
 
+    /// Deterministic (mean, masked) actions of the teacher for `env`'s current observations,
+    /// normalised with the frozen statistics (scene rollouts and replays; `env` may have any
+    /// number of envs).
+    pub fn act_deterministic(&self, env: &mut impl VecEnv, actions: &mut [f32]) {
+        let [d, p, a] = self.sizes;
+        let n = env.num_envs();
+        let (mut obs, mut privileged, mut mask) = (vec![0.0; n * d], vec![0.0; n * p], vec![0.0; n * a]);
+        env.observe(&mut obs, &mut privileged);
+        if let Some(nz) = &self.obs_normalizer {
+            nz.normalize(&mut obs);
+        }
+        if let Some(nz) = &self.privileged_normalizer {
+            nz.normalize(&mut privileged);
+        }
+        env.action_mask(&mut mask);
+        self.ppo.act_mean(&obs, &privileged, &mask, actions);
+    }
+
     /// Writes a checkpoint directory atomically: `dir.partial/` is filled, then renamed to `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| CheckpointError::Io { path, source }
-        };
-        let mut partial = dir.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = PathBuf::from(partial);
-        let _ = std::fs::remove_dir_all(&partial);
-        std::fs::create_dir_all(&partial).map_err(io(&partial))?;
-        let invalid = |why: String| CheckpointError::Invalid { path: partial.clone(), why };
-        self.ppo.model().clone().save_file(partial.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
-        self.ppo.optimizer().to_record().save(partial.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
-        let state = LearnerState {
-            format: FORMAT.into(),
-            iteration: self.iteration,
-            learning_rate: self.ppo.learning_rate,
-            rng: self.ppo.rng.clone(),
-            obs_normalizer: self.obs_normalizer.clone(),
-            privileged_normalizer: self.privileged_normalizer.clone(),
-            config: self.ppo.cfg.clone(),
-            sizes: self.sizes,
-        };
-        let json = serde_json::to_vec_pretty(&state).expect("state serialises");
-        std::fs::write(partial.join("state.json"), json).map_err(io(&partial))?;
-        if dir.exists() {
-            std::fs::remove_dir_all(dir).map_err(io(dir))?;
-        }
-        std::fs::rename(&partial, dir).map_err(io(dir))
+        write_dir_atomically(dir, |partial| {
+            let invalid = |why: String| CheckpointError::Invalid { path: partial.to_path_buf(), why };
+            self.ppo.model().clone().save_file(partial.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
+            self.ppo.optimizer().to_record().save(partial.join("optim.bpk")).map_err(|e| invalid(e.to_string()))?;
+            let state = LearnerState {
+                format: FORMAT.into(),
+                iteration: self.iteration,
+                learning_rate: self.ppo.learning_rate,
+                rng: self.ppo.rng.clone(),
+                obs_normalizer: self.obs_normalizer.clone(),
+                privileged_normalizer: self.privileged_normalizer.clone(),
+                config: self.ppo.cfg.clone(),
+                sizes: self.sizes,
+            };
+            crate::checkpoint::write_json(&partial.join("state.json"), &state)
+        })
+    }
+
+    /// A runner for `num_envs` envs restored from a checkpoint (sizes and settings from its
+    /// `state.json`), e.g. to run a trained policy.
+    pub fn from_checkpoint(dir: &Path, num_envs: usize, device: Device) -> Result<Self, CheckpointError> {
+        let state = read_state(dir)?;
+        let [d, p, a] = state.sizes;
+        let mut runner =
+            Self::with_sizes(num_envs, [d, p, a], state.config.clone(), state.obs_normalizer.is_some(), 0, device);
+        runner.load(dir)?;
+        Ok(runner)
     }
 
     /// Restores weights, optimiser, learning rate, normalisers, iteration and random stream.
     pub fn load(&mut self, dir: &Path) -> Result<(), CheckpointError> {
         let invalid = |why: String| CheckpointError::Invalid { path: dir.to_path_buf(), why };
-        let text = std::fs::read(dir.join("state.json"))
-            .map_err(|source| CheckpointError::Io { path: dir.join("state.json"), source })?;
-        let state: LearnerState =
-            serde_json::from_slice(&text).map_err(|e| invalid(format!("state.json is not a checkpoint: {e}")))?;
-        if state.format != FORMAT {
-            return Err(invalid(format!("format `{}`, expected `{FORMAT}`", state.format)));
-        }
+        let state = read_state(dir)?;
         if state.sizes != self.sizes {
             return Err(invalid(format!(
                 "made for observation/privileged/action sizes {:?}, this learner has {:?}",

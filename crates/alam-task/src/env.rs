@@ -584,6 +584,23 @@ impl ManipulationTask {
         update_leg(e, s, &self.kinematics);
     }
 
+    /// Leg states ℓ of env `i`.
+    pub fn leg_states(&self, i: usize) -> LegStates {
+        self.envs[i].legs
+    }
+
+    /// The locomotion policy's action masks (1 for the locomotion legs' joints), `num_envs × 12`.
+    pub fn locomotion_masks(&self, out: &mut [f32]) {
+        for (i, e) in self.envs.iter().enumerate() {
+            out[i * NUM_JOINTS..(i + 1) * NUM_JOINTS].copy_from_slice(&crate::actions::joint_mask(&e.legs));
+        }
+    }
+
+    /// Env `i`'s goal in the world frame (relative to its origin).
+    pub fn goal_world(&self, i: usize) -> Vector3<f32> {
+        self.envs[i].goal_world
+    }
+
     /// Env `i`'s manipulation leg.
     pub fn manipulation_leg(&self, i: usize) -> usize {
         self.envs[i].manipulation_leg

@@ -1,0 +1,148 @@
+//! `alam train`: prepares the run folder, installs Ctrl-C, draws progress.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use alam_robot::RobotModel;
+use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome};
+use anyhow::Context as _;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Training config (TOML); without it, the embedded default (configs/default.toml).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Run folder: config, checkpoints, train.mcap.
+    #[arg(long, value_name = "DIR", default_value = "runs/default")]
+    out: PathBuf,
+    /// Continue the run in --out from its newest checkpoints.
+    #[arg(long)]
+    resume: bool,
+    /// Start over in an --out that already holds a run (deletes it).
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Override the config's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run only this stage (locomotion, adaptation, manipulation), reading the earlier
+    /// stages' final checkpoints from --from.
+    #[arg(long, value_name = "STAGE", requires = "from")]
+    stage: Option<String>,
+    /// The run folder whose earlier stages --stage builds on.
+    #[arg(long, value_name = "DIR", requires = "stage")]
+    from: Option<PathBuf>,
+}
+
+/// indicatif bars: one per stage, summary lines above (plain lines when stderr is no terminal).
+struct Bars {
+    bar: Option<ProgressBar>,
+}
+
+impl Bars {
+    fn println(&self, text: &str) {
+        match &self.bar {
+            Some(bar) if !bar.is_hidden() => bar.println(text),
+            _ => eprintln!("{text}"),
+        }
+    }
+}
+
+impl Progress for Bars {
+    fn stage_begin(&mut self, stage: Stage, done: u64, total: u64) {
+        let bar = ProgressBar::new(total).with_position(done).with_prefix(stage.name());
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} iterations · {elapsed} · ETA {eta}")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        self.bar = Some(bar);
+    }
+    fn iteration(&mut self, r: &IterationReport) {
+        self.println(&r.line);
+        if let Some(bar) = &self.bar {
+            bar.set_position(r.iteration);
+        }
+    }
+    fn stage_end(&mut self, _stage: Stage) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish();
+        }
+    }
+    fn message(&mut self, text: &str) {
+        self.println(text);
+    }
+}
+
+pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
+    anyhow::ensure!(a.threads != Some(0), "--threads must be ≥ 1, got 0");
+    let only = match (&a.stage, &a.from) {
+        (Some(name), Some(from)) => {
+            let stage = Stage::from_name(name).ok_or_else(|| {
+                anyhow::anyhow!("--stage {name}: expected one of locomotion, adaptation, manipulation")
+            })?;
+            let source = RunDir::new(from.clone());
+            anyhow::ensure!(source.exists(), "--from {}: not a run folder (no config.toml)", from.display());
+            Some((stage, from.clone()))
+        }
+        _ => None,
+    };
+    let given = match &a.config {
+        Some(path) => Some(TrainConfig::load(path)?),
+        None => None,
+    };
+    let run = RunDir::new(a.out.clone());
+    let mut cfg = if a.resume {
+        anyhow::ensure!(run.exists(), "--resume: {} holds no run (no config.toml)", a.out.display());
+        let saved = run.config()?;
+        if let Some(given) = &given {
+            anyhow::ensure!(
+                *given == saved,
+                "--config {} differs from {}; a resumed run keeps its own config (drop --config)",
+                a.config.as_ref().expect("given").display(),
+                run.config_path().display()
+            );
+        }
+        saved
+    } else {
+        let mut cfg = given.unwrap_or_else(TrainConfig::embedded_default);
+        if let Some(seed) = a.seed {
+            cfg.seed = seed;
+        }
+        run.prepare_fresh(&cfg, a.force).map_err(|e| anyhow::anyhow!("--out {e}"))?;
+        cfg
+    };
+    if a.resume
+        && let Some(seed) = a.seed
+    {
+        anyhow::ensure!(seed == cfg.seed, "--seed {seed}: the run was trained with seed {}", cfg.seed);
+        cfg.seed = seed;
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("\nsecond Ctrl-C: exiting without a checkpoint");
+            std::process::exit(130);
+        }
+        eprintln!("\nCtrl-C: finishing this iteration, then saving a checkpoint (Ctrl-C again to quit at once)");
+    })
+    .context("installing the Ctrl-C handler")?;
+    let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
+    eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
+    let outcome = alam_train::train(Arc::new(model), &cfg, &opts, &mut Bars { bar: None })?;
+    match outcome {
+        TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),
+        TrainOutcome::Interrupted { stage, iteration } => eprintln!(
+            "interrupted after {} iteration {iteration}; checkpoint saved. Resume with: alam train --out {} --resume",
+            stage.name(),
+            a.out.display()
+        ),
+    }
+    Ok(())
+}

@@ -1,0 +1,259 @@
+//! The training config: one TOML file with the task, the three stages and the logs. Unknown
+//! keys are rejected and every error names the key path and what was expected.
+
+use std::path::Path;
+
+use alam_ppo::PpoConfig;
+use alam_ppo::adaptation::AdaptationConfig;
+use alam_task::TaskConfig;
+use serde::{Deserialize, Serialize};
+
+/// The embedded default config (`configs/default.toml`): the paper's settings scaled to fit a
+/// few hours on 2 cores.
+pub const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
+
+/// A config error: where (file and key path) and what was expected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or a key is unknown or of the wrong type.
+    #[error("{origin}: {detail}")]
+    Parse {
+        /// The file (or "embedded default config").
+        origin: String,
+        /// Key path, line and message.
+        detail: String,
+    },
+    /// A value is out of range.
+    #[error("{origin}: {detail}")]
+    Range {
+        /// The file.
+        origin: String,
+        /// Key path and the expected range.
+        detail: String,
+    },
+}
+
+/// Settings of a PPO stage (locomotion or manipulation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoStageConfig {
+    /// Parallel envs.
+    pub envs: usize,
+    /// PPO iterations.
+    pub iterations: u64,
+    /// Write a checkpoint every this many iterations (the envs restart there, so a resumed
+    /// run is identical to an uninterrupted one).
+    pub save_every: u64,
+    /// Normalise observations with running statistics.
+    pub normalize_observations: bool,
+    /// PPO and network settings.
+    pub ppo: PpoConfig,
+}
+
+impl Default for PpoStageConfig {
+    fn default() -> Self {
+        Self { envs: 4096, iterations: 2000, save_every: 100, normalize_observations: true, ppo: PpoConfig::default() }
+    }
+}
+
+/// Settings of the history adaptation stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptationStageConfig {
+    /// Parallel envs.
+    pub envs: usize,
+    /// Iterations.
+    pub iterations: u64,
+    /// Policy steps (one regression step each) per iteration.
+    pub steps_per_iteration: usize,
+    /// Write a checkpoint every this many iterations.
+    pub save_every: u64,
+    /// φ's history length, architecture and learning rate.
+    pub module: AdaptationConfig,
+}
+
+impl Default for AdaptationStageConfig {
+    fn default() -> Self {
+        Self {
+            envs: 1024,
+            iterations: 500,
+            steps_per_iteration: 24,
+            save_every: 50,
+            module: AdaptationConfig::default(),
+        }
+    }
+}
+
+/// What `train.mcap` records besides the metrics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// Every this many iterations, a short deterministic rollout as a 3-D scene (0: never).
+    pub scene_every: u64,
+    /// Envs in a scene rollout.
+    pub scene_envs: usize,
+    /// Simulated seconds of a scene rollout.
+    pub scene_seconds: f32,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self { scene_every: 50, scene_envs: 4, scene_seconds: 4.0 }
+    }
+}
+
+/// The whole training config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Seed of everything random (envs, weights, noise, mini-batches).
+    pub seed: u64,
+    /// Both tasks: simulator, rewards, commands, goals, leg selection.
+    pub task: TaskConfig,
+    /// Stage 1: the locomotion policy with the privileged encoder.
+    pub locomotion: PpoStageConfig,
+    /// Stage 2: the history adaptation module.
+    pub adaptation: AdaptationStageConfig,
+    /// Stage 3: the manipulation & base-command policy.
+    pub manipulation: PpoStageConfig,
+    /// The training log.
+    pub log: LogConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            task: TaskConfig::default(),
+            locomotion: PpoStageConfig::default(),
+            adaptation: AdaptationStageConfig::default(),
+            manipulation: PpoStageConfig::default(),
+            log: LogConfig::default(),
+        }
+    }
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+impl TrainConfig {
+    /// Parses and validates a TOML config; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let parse_error = |detail: String| ConfigError::Parse { origin: origin.to_string(), detail };
+        let de = toml::Deserializer::parse(text).map_err(|e| {
+            parse_error(format!("line {}: {}", e.span().map_or(1, |s| line_of(text, s.start)), e.message()))
+        })?;
+        let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.inner();
+            let line = inner.span().map(|s| format!(" (line {})", line_of(text, s.start))).unwrap_or_default();
+            let key = if path == "." { String::new() } else { format!("{path}: ") };
+            parse_error(format!("{key}{}{line}", inner.message().trim()))
+        })?;
+        cfg.validate().map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
+        Ok(cfg)
+    }
+
+    /// Reads a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The embedded default config.
+    pub fn embedded_default() -> Self {
+        Self::from_toml(DEFAULT_CONFIG, "embedded default config").expect("the embedded default config is valid")
+    }
+
+    /// The config as TOML (written into every run folder).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the config serialises")
+    }
+
+    /// Checks every range; the error names the key path.
+    pub fn validate(&self) -> Result<(), String> {
+        self.task.validate().map_err(|e| format!("task.{e}"))?;
+        validate_ppo_stage("locomotion", &self.locomotion)?;
+        validate_ppo_stage("manipulation", &self.manipulation)?;
+        let a = &self.adaptation;
+        at_least("adaptation.envs", a.envs as u64, 1)?;
+        at_least("adaptation.iterations", a.iterations, 1)?;
+        at_least("adaptation.steps_per_iteration", a.steps_per_iteration as u64, 1)?;
+        at_least("adaptation.save_every", a.save_every, 1)?;
+        a.module.validate().map_err(|e| e.replacen("adaptation.", "adaptation.module.", 1))?;
+        positive("adaptation.module.learning_rate", a.module.learning_rate as f32)?;
+        if self.locomotion.ppo.network.latent == 0 {
+            return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
+        }
+        if self.log.scene_every > 0 {
+            at_least("log.scene_envs", self.log.scene_envs as u64, 1)?;
+            positive("log.scene_seconds", self.log.scene_seconds)?;
+        }
+        Ok(())
+    }
+}
+
+fn at_least(key: &str, v: u64, min: u64) -> Result<(), String> {
+    if v >= min { Ok(()) } else { Err(format!("{key} must be ≥ {min}, got {v}")) }
+}
+
+fn positive(key: &str, v: f32) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{key} must be a number > 0, got {v}")) }
+}
+
+fn validate_ppo_stage(stage: &str, s: &PpoStageConfig) -> Result<(), String> {
+    at_least(&format!("{stage}.envs"), s.envs as u64, 1)?;
+    at_least(&format!("{stage}.iterations"), s.iterations, 1)?;
+    at_least(&format!("{stage}.save_every"), s.save_every, 1)?;
+    let p = &s.ppo;
+    let key = |k: &str| format!("{stage}.ppo.{k}");
+    at_least(&key("steps_per_env"), p.steps_per_env as u64, 1)?;
+    at_least(&key("epochs"), p.epochs as u64, 1)?;
+    at_least(&key("mini_batches"), p.mini_batches as u64, 1)?;
+    if p.mini_batches > s.envs * p.steps_per_env {
+        return Err(format!(
+            "{} must be ≤ envs × steps_per_env = {}, got {}",
+            key("mini_batches"),
+            s.envs * p.steps_per_env,
+            p.mini_batches
+        ));
+    }
+    positive(&key("clip"), p.clip)?;
+    for (k, v) in [("gamma", p.gamma), ("lambda", p.lambda)] {
+        if !(v > 0.0 && v <= 1.0) {
+            return Err(format!("{} must be in (0, 1], got {v}", key(k)));
+        }
+    }
+    for (k, v) in [("value_coef", p.value_coef), ("entropy_coef", p.entropy_coef), ("desired_kl", p.desired_kl)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(format!("{} must be ≥ 0, got {v}", key(k)));
+        }
+    }
+    positive(&key("learning_rate"), p.learning_rate as f32)?;
+    positive(&key("max_grad_norm"), p.max_grad_norm)?;
+    let [lo, hi] = p.lr_bounds;
+    if !(lo > 0.0 && lo <= hi) {
+        return Err(format!("{} must be [low, high] with 0 < low ≤ high, got [{lo}, {hi}]", key("lr_bounds")));
+    }
+    let n = &p.network;
+    if n.actor_hidden.is_empty() || n.actor_hidden.contains(&0) {
+        return Err(format!("{} must be non-empty sizes ≥ 1, got {:?}", key("network.actor_hidden"), n.actor_hidden));
+    }
+    if n.critic_hidden.is_empty() || n.critic_hidden.contains(&0) {
+        return Err(format!("{} must be non-empty sizes ≥ 1, got {:?}", key("network.critic_hidden"), n.critic_hidden));
+    }
+    if n.encoder_hidden.contains(&0) {
+        return Err(format!("{} must be sizes ≥ 1, got {:?}", key("network.encoder_hidden"), n.encoder_hidden));
+    }
+    positive(&key("network.init_std"), n.init_std)
+}

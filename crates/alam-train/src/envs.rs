@@ -1,0 +1,164 @@
+//! The two tasks as the learner's [`VecEnv`]s, with the per-iteration statistics the logs
+//! report (reward terms, falls, time-outs).
+
+use alam_ppo::student::Student;
+use alam_ppo::{Transition, VecEnv};
+use alam_robot::NUM_JOINTS;
+use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, StepOutput};
+
+/// Sums over the steps since the last [`EpisodeStats::take`].
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeStats {
+    /// Per reward term, the sum of its weighted value over envs and steps.
+    pub term_sums: Vec<f64>,
+    /// Env steps.
+    pub steps: u64,
+    /// Episodes ended by a fall.
+    pub falls: u64,
+    /// Episodes ended by the time limit (or an env fault).
+    pub timeouts: u64,
+}
+
+impl EpisodeStats {
+    fn add(&mut self, out: &StepOutput) {
+        let n = out.reward.len();
+        let k = self.term_sums.len();
+        if k > 0 {
+            for row in out.terms.chunks(k) {
+                for (s, v) in self.term_sums.iter_mut().zip(row) {
+                    *s += *v as f64;
+                }
+            }
+        }
+        self.steps += n as u64;
+        self.falls += out.fell.iter().filter(|&&f| f).count() as u64;
+        self.timeouts += out.timeout.iter().filter(|&&t| t).count() as u64;
+    }
+
+    /// Returns the sums so far and starts again from zero.
+    pub fn take(&mut self) -> Self {
+        let fresh = Self { term_sums: vec![0.0; self.term_sums.len()], ..Self::default() };
+        std::mem::replace(self, fresh)
+    }
+
+    /// Mean weighted value per env step of each term.
+    pub fn term_means(&self) -> Vec<f64> {
+        self.term_sums.iter().map(|s| s / self.steps.max(1) as f64).collect()
+    }
+
+    /// Falls per ended episode (None if none ended).
+    pub fn fall_rate(&self) -> Option<f64> {
+        let ended = self.falls + self.timeouts;
+        (ended > 0).then(|| self.falls as f64 / ended as f64)
+    }
+}
+
+fn copy_transition(out: &StepOutput, t: &mut Transition) {
+    t.reward.copy_from_slice(&out.reward);
+    t.done.copy_from_slice(&out.done);
+    t.timeout.copy_from_slice(&out.timeout);
+}
+
+/// Stage 1–2: the locomotion task (12 actions, privileged observations).
+pub struct LocomotionEnv {
+    /// The task.
+    pub task: LocomotionTask,
+    /// Statistics since the last take.
+    pub stats: EpisodeStats,
+}
+
+impl LocomotionEnv {
+    /// Wraps a task.
+    pub fn new(task: LocomotionTask) -> Self {
+        let stats = EpisodeStats { term_sums: vec![0.0; task.term_names().len()], ..Default::default() };
+        Self { task, stats }
+    }
+}
+
+impl VecEnv for LocomotionEnv {
+    fn num_envs(&self) -> usize {
+        self.task.num_envs()
+    }
+    fn obs_size(&self) -> usize {
+        self.task.layout().size()
+    }
+    fn privileged_size(&self) -> usize {
+        self.task.privileged_layout().size()
+    }
+    fn action_size(&self) -> usize {
+        NUM_JOINTS
+    }
+    fn observe(&mut self, obs: &mut [f32], privileged: &mut [f32]) {
+        self.task.observe(obs, privileged);
+    }
+    fn action_mask(&self, out: &mut [f32]) {
+        self.task.action_masks(out);
+    }
+    fn step(&mut self, actions: &[f32], t: &mut Transition) {
+        let out = self.task.step(actions);
+        copy_transition(out, t);
+        self.stats.add(out);
+    }
+}
+
+/// Stage 3: the manipulation & base-command task (6 actions) on top of the frozen
+/// locomotion policy, which runs on ẑ and takes its base command from a_cmd.
+pub struct ManipulationEnv {
+    /// The task.
+    pub task: ManipulationTask,
+    /// The frozen locomotion policy.
+    pub student: Student,
+    /// Statistics since the last take.
+    pub stats: EpisodeStats,
+    loco_obs: Vec<f32>,
+    loco_mask: Vec<f32>,
+    loco_actions: Vec<f32>,
+    fresh: Vec<bool>,
+}
+
+impl ManipulationEnv {
+    /// Wraps a task and the locomotion policy that walks for it (made for as many envs).
+    pub fn new(task: ManipulationTask, mut student: Student) -> Self {
+        let n = task.num_envs();
+        student.clear();
+        let stats = EpisodeStats { term_sums: vec![0.0; task.term_names().len()], ..Default::default() };
+        Self {
+            loco_obs: vec![0.0; n * student.obs_size()],
+            loco_mask: vec![1.0; n * NUM_JOINTS],
+            loco_actions: vec![0.0; n * NUM_JOINTS],
+            fresh: vec![true; n],
+            task,
+            student,
+            stats,
+        }
+    }
+
+    /// The locomotion policy's last actions (`num_envs × 12`).
+    pub fn locomotion_actions(&self) -> &[f32] {
+        &self.loco_actions
+    }
+}
+
+impl VecEnv for ManipulationEnv {
+    fn num_envs(&self) -> usize {
+        self.task.num_envs()
+    }
+    fn obs_size(&self) -> usize {
+        self.task.layout().size()
+    }
+    fn action_size(&self) -> usize {
+        MANIPULATION_ACTIONS
+    }
+    fn observe(&mut self, obs: &mut [f32], _privileged: &mut [f32]) {
+        self.task.observe(obs);
+    }
+    fn step(&mut self, a_mc: &[f32], t: &mut Transition) {
+        self.task.command(a_mc, &mut self.loco_obs);
+        self.task.locomotion_masks(&mut self.loco_mask);
+        self.student.act(&self.loco_obs, &self.fresh, &self.loco_mask, &mut self.loco_actions);
+        let out = self.task.step(&self.loco_actions);
+        self.fresh.copy_from_slice(&out.done);
+        copy_transition(out, t);
+        self.stats.add(out);
+    }
+}

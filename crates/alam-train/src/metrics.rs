@@ -1,0 +1,89 @@
+//! Per-iteration metric records (JSON, one per iteration on `/train/<stage>`) and their
+//! jsonschemas, so Foxglove's plot panel can graph any field over `iteration`.
+
+use alam_ppo::IterationStats;
+use serde_json::{Map, Value, json};
+
+use crate::envs::EpisodeStats;
+
+/// One PPO iteration's record: rewards (total and per term), episodes, losses, rates, speed.
+pub fn ppo_record(stage: &str, s: &IterationStats, ep: &EpisodeStats, term_names: &[&str], env_steps: u64) -> Value {
+    let terms: Map<String, Value> =
+        term_names.iter().zip(ep.term_means()).map(|(n, v)| (n.to_string(), json!(v))).collect();
+    let u = &s.update;
+    json!({
+        "stage": stage,
+        "iteration": s.iteration,
+        "mean_step_reward": s.mean_step_reward,
+        "mean_episode_return": s.mean_episode_return,
+        "mean_episode_length": s.mean_episode_length,
+        "episodes": s.episodes,
+        "fall_rate": ep.fall_rate(),
+        "terms": terms,
+        "policy_loss": u.policy_loss,
+        "value_loss": u.value_loss,
+        "entropy": u.entropy,
+        "kl": u.kl,
+        "learning_rate": u.learning_rate,
+        "action_std": u.action_std,
+        "env_steps_per_second": s.steps_per_second,
+        "env_steps": env_steps,
+        "rollout_seconds": s.rollout_seconds - s.inference_seconds,
+        "inference_seconds": s.inference_seconds,
+        "update_seconds": s.update_seconds,
+    })
+}
+
+fn number() -> Value {
+    json!({ "type": ["number", "null"] })
+}
+
+/// The jsonschema of [`ppo_record`].
+pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
+    let fields = [
+        "iteration",
+        "mean_step_reward",
+        "mean_episode_return",
+        "mean_episode_length",
+        "episodes",
+        "fall_rate",
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "kl",
+        "learning_rate",
+        "action_std",
+        "env_steps_per_second",
+        "env_steps",
+        "rollout_seconds",
+        "inference_seconds",
+        "update_seconds",
+    ];
+    let mut props: Map<String, Value> = fields.iter().map(|f| (f.to_string(), number())).collect();
+    props.insert("stage".into(), json!({ "type": "string" }));
+    let terms: Map<String, Value> = term_names.iter().map(|n| (n.to_string(), number())).collect();
+    props.insert("terms".into(), json!({ "type": "object", "properties": terms }));
+    json!({ "title": format!("alam.{stage}.Iteration"), "type": "object", "properties": props })
+}
+
+/// One adaptation iteration's record.
+pub fn adaptation_record(iteration: u64, loss: f32, ep: &EpisodeStats, steps_per_second: f64, env_steps: u64) -> Value {
+    json!({
+        "stage": "adaptation",
+        "iteration": iteration,
+        "regression_loss": loss,
+        "fall_rate": ep.fall_rate(),
+        "env_steps_per_second": steps_per_second,
+        "env_steps": env_steps,
+    })
+}
+
+/// The jsonschema of [`adaptation_record`].
+pub fn adaptation_schema() -> Value {
+    let props: Map<String, Value> = ["iteration", "regression_loss", "fall_rate", "env_steps_per_second", "env_steps"]
+        .iter()
+        .map(|f| (f.to_string(), number()))
+        .chain(std::iter::once(("stage".to_string(), json!({ "type": "string" }))))
+        .collect();
+    json!({ "title": "alam.adaptation.Iteration", "type": "object", "properties": props })
+}

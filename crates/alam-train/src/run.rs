@@ -1,0 +1,132 @@
+//! The run folder: the resolved config, per-stage checkpoints and the logs.
+//!
+//! ```text
+//! RUN/config.toml              the resolved config
+//! RUN/train.mcap               metrics, text log, scenes (train.2.mcap… after a resume)
+//! RUN/<stage>/iter_000100/     periodic checkpoints (locomotion, adaptation, manipulation)
+//! RUN/<stage>/final/           the stage's result
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use crate::config::{ConfigError, TrainConfig};
+use crate::pipeline::Stage;
+
+/// A run folder.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    /// Its path.
+    pub path: PathBuf,
+}
+
+impl RunDir {
+    /// The run folder at `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into() }
+    }
+
+    /// The resolved config file.
+    pub fn config_path(&self) -> PathBuf {
+        self.path.join("config.toml")
+    }
+
+    /// Reads the run's resolved config.
+    pub fn config(&self) -> Result<TrainConfig, ConfigError> {
+        TrainConfig::load(&self.config_path())
+    }
+
+    /// Whether the folder holds a run (a resolved config).
+    pub fn exists(&self) -> bool {
+        self.config_path().is_file()
+    }
+
+    /// A stage's checkpoint folder.
+    pub fn stage_dir(&self, stage: Stage) -> PathBuf {
+        self.path.join(stage.name())
+    }
+
+    /// A stage's final checkpoint.
+    pub fn final_checkpoint(&self, stage: Stage) -> PathBuf {
+        self.stage_dir(stage).join("final")
+    }
+
+    /// The periodic checkpoint after `iteration`.
+    pub fn checkpoint(&self, stage: Stage, iteration: u64) -> PathBuf {
+        self.stage_dir(stage).join(format!("iter_{iteration:06}"))
+    }
+
+    /// Whether a stage has finished.
+    pub fn stage_finished(&self, stage: Stage) -> bool {
+        self.final_checkpoint(stage).is_dir()
+    }
+
+    /// The newest periodic checkpoint of a stage and its iteration.
+    pub fn latest_checkpoint(&self, stage: Stage) -> Option<(u64, PathBuf)> {
+        let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
+        entries
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                let it = name.strip_prefix("iter_")?.parse::<u64>().ok()?;
+                e.path().is_dir().then(|| (it, e.path()))
+            })
+            .max_by_key(|(it, _)| *it)
+    }
+
+    /// A fresh name for this invocation's log: `train.mcap`, else `train.2.mcap`, … .
+    pub fn next_log_path(&self) -> PathBuf {
+        let first = self.path.join("train.mcap");
+        if !first.exists() {
+            return first;
+        }
+        (2..).map(|k| self.path.join(format!("train.{k}.mcap"))).find(|p| !p.exists()).expect("a free name")
+    }
+
+    /// Checks a folder can take a checkpoint of `stage` from an earlier run (`--stage`).
+    pub fn require_final(&self, stage: Stage) -> Result<PathBuf, String> {
+        let p = self.final_checkpoint(stage);
+        if p.is_dir() {
+            Ok(p)
+        } else {
+            Err(format!("{}: no finished {} stage (expected {})", self.path.display(), stage.name(), p.display()))
+        }
+    }
+}
+
+/// Whether `path` is an empty or missing folder.
+pub fn is_empty_or_missing(path: &Path) -> bool {
+    match std::fs::read_dir(path) {
+        Ok(mut entries) => entries.next().is_none(),
+        Err(_) => !path.exists(),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+impl RunDir {
+    /// Makes the folder ready for a new run of `cfg`: refuses one that holds a run unless
+    /// `force` (then deletes that run), and any other non-empty folder; writes the config.
+    pub fn prepare_fresh(&self, cfg: &TrainConfig, force: bool) -> Result<(), String> {
+        let shown = self.path.display();
+        if self.exists() {
+            if !force {
+                let what = if self.stage_finished(Stage::Manipulation) { "a finished run" } else { "a run" };
+                return Err(format!(
+                    "{shown} already holds {what}; pass --resume to continue it or --force to start over"
+                ));
+            }
+            std::fs::remove_dir_all(&self.path).map_err(|e| format!("{shown}: removing the old run: {e}"))?;
+        } else if !is_empty_or_missing(&self.path) {
+            return Err(format!("{shown} is not empty and holds no alam run; choose another folder"));
+        }
+        std::fs::create_dir_all(&self.path).map_err(|e| format!("{shown}: {e}"))?;
+        write_atomically(&self.config_path(), cfg.to_toml().as_bytes()).map_err(|e| format!("{shown}: {e}"))
+    }
+}
