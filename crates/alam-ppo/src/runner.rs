@@ -85,6 +85,8 @@ pub struct Runner {
     transition: Transition,
     episode_return: Vec<f32>,
     episode_length: Vec<u32>,
+    /// `obs` holds the envs' current (normalised) observations, folded into the statistics.
+    have_obs: bool,
     sizes: [usize; 3],
 }
 
@@ -113,6 +115,7 @@ impl Runner {
             transition: Transition::new(n),
             episode_return: vec![0.0; n],
             episode_length: vec![0; n],
+            have_obs: false,
             sizes,
         }
     }
@@ -122,10 +125,12 @@ impl Runner {
         self.sizes
     }
 
-    /// Forgets the running episode returns and lengths (the envs were rebuilt).
+    /// Forgets the running episode returns and lengths and the current observations (the
+    /// envs were rebuilt).
     pub fn reset_episodes(&mut self) {
         self.episode_return.fill(0.0);
         self.episode_length.fill(0);
+        self.have_obs = false;
     }
 
     fn observe_normalized(&mut self, env: &mut impl VecEnv, update_stats: bool) {
@@ -153,7 +158,11 @@ impl Runner {
         let (gamma, lambda) = (self.ppo.cfg.gamma, self.ppo.cfg.lambda);
         let mut finished = Vec::new();
         let mut reward_sum = 0.0f64;
-        self.observe_normalized(env, true);
+        // Each observation is folded into the statistics once: the last one of a rollout is
+        // the first of the next.
+        if !self.have_obs {
+            self.observe_normalized(env, true);
+        }
         for t in 0..self.rollout.steps {
             let ro = &mut self.rollout;
             let (o, pr, ac) = (t * n * d, t * n * p, t * n * a);
@@ -193,6 +202,7 @@ impl Runner {
             }
             self.observe_normalized(env, true);
         }
+        self.have_obs = true;
         let ti = Instant::now();
         let last = self.ppo.values(&self.obs, &self.privileged);
         inference += ti.elapsed().as_secs_f64();
@@ -308,6 +318,7 @@ impl Runner {
         self.obs_normalizer = state.obs_normalizer;
         self.privileged_normalizer = state.privileged_normalizer;
         self.iteration = state.iteration;
+        self.have_obs = false;
         Ok(())
     }
 }

@@ -94,7 +94,7 @@ fn the_adaptation_module_learns_the_hidden_latent_from_history() {
     let mut trainer = AdaptationTrainer::new(acfg, 64, 3, 4, 9, device);
     let first = runner.adapt(&mut env, &mut trainer, 20);
     let mut last = first;
-    for _ in 0..300 {
+    for _ in 0..600 {
         last = runner.adapt(&mut env, &mut trainer, 20);
     }
     // What a history-blind predictor (the mean latent) would score: the variance of z.

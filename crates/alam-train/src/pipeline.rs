@@ -66,10 +66,10 @@ pub enum TrainError {
     #[error(transparent)]
     Task(#[from] TaskError),
     /// Reading or writing a checkpoint failed.
-    #[error("checkpoint {0}")]
+    #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     /// The log could not be written.
-    #[error("log {0}")]
+    #[error(transparent)]
     Log(#[from] alam_log::LogError),
     /// An earlier stage's result is missing.
     #[error("{0}")]

@@ -1,0 +1,195 @@
+//! `alam train` end to end on `configs/smoke.toml`: stages, files, logs, resume, Ctrl-C, and
+//! every bad-input path.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn alam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_alam")).args(args).output().expect("runs alam")
+}
+
+fn repo(path: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(path).display().to_string()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("alam-train-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn ok(out: &Output) {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A clean failure: non-zero exit, one `error:` line naming `needle`, no panic.
+fn assert_clean_error(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
+    assert!(stderr.starts_with("error:"), "stderr: {stderr}");
+    assert!(stderr.contains(needle), "stderr should name {needle:?}: {stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "stderr: {stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+}
+
+/// A clean failure after progress lines: non-zero exit, the last line the only `error:` line.
+fn assert_clean_late_error(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure; stderr: {stderr}");
+    let last = stderr.trim_end().lines().last().unwrap_or_default();
+    assert!(last.starts_with("error:") && last.contains(needle), "last line should name {needle:?}: {stderr}");
+    assert_eq!(stderr.matches("error:").count(), 1, "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// Topic → (schema name, schema encoding, message count), and the JSON records per topic.
+fn read_mcap(path: &Path) -> (BTreeMap<String, (String, String, usize)>, BTreeMap<String, Vec<serde_json::Value>>) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut counts = BTreeMap::<String, (String, String, usize)>::new();
+    let mut json = BTreeMap::<String, Vec<serde_json::Value>>::new();
+    for msg in mcap::MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        let (name, enc) = msg.channel.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap_or_default();
+        counts.entry(msg.channel.topic.clone()).or_insert((name, enc.clone(), 0)).2 += 1;
+        if enc == "jsonschema" {
+            json.entry(msg.channel.topic.clone()).or_default().push(serde_json::from_slice(&msg.data).unwrap());
+        }
+    }
+    (counts, json)
+}
+
+#[test]
+fn smoke_trains_all_three_stages_and_logs_them() {
+    let out_dir = scratch("smoke");
+    let out = alam(&["train", "--config", &repo("configs/smoke.toml"), "--out", out_dir.to_str().unwrap()]);
+    ok(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("locomotion 1/"), "one line per iteration: {stderr}");
+    for stage in ["locomotion", "adaptation", "manipulation"] {
+        assert!(out_dir.join(stage).join("final").join("state.json").is_file(), "{stage} final checkpoint");
+    }
+    assert!(out_dir.join("locomotion/iter_000003").is_dir(), "periodic checkpoint");
+    assert!(out_dir.join("config.toml").is_file());
+    let (counts, json) = read_mcap(&out_dir.join("train.mcap"));
+    let loco = &json["/train/locomotion"];
+    assert_eq!(counts["/train/locomotion"].2, 6, "{counts:?}");
+    assert_eq!(counts["/train/adaptation"].2, 4);
+    assert_eq!(counts["/train/manipulation"].2, 4);
+    assert_eq!(counts["/train/locomotion"].1, "jsonschema");
+    assert_eq!(counts["/log"].0, "foxglove.Log");
+    assert_eq!(counts["/tf"].0, "foxglove.FrameTransforms");
+    assert_eq!(counts["/robot/scene"].0, "foxglove.SceneUpdate");
+    for k in
+        ["mean_step_reward", "fall_rate", "policy_loss", "kl", "learning_rate", "action_std", "env_steps_per_second"]
+    {
+        assert!(loco[0].get(k).is_some(), "{k} in {}", loco[0]);
+    }
+    for term in ["lin_vel_xy_tracking", "gravitational_moment", "feet_area"] {
+        assert!(loco[0]["terms"][term].is_number(), "{term} in {}", loco[0]);
+    }
+    eprintln!("{:#}", loco[0]);
+    eprintln!("{:#}", json["/train/manipulation"][0]);
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn bad_configs_are_one_line_errors_naming_the_key() {
+    let dir = scratch("bad-config");
+    let out_dir = dir.join("run");
+    let out = out_dir.to_str().unwrap();
+    let missing = dir.join("nope.toml");
+    assert_clean_error(&alam(&["train", "--config", missing.to_str().unwrap(), "--out", out]), "nope.toml");
+    let malformed = write(&dir, "malformed.toml", "seed = 1\n[locomotion\nenvs = 3\n");
+    assert_clean_error(&alam(&["train", "--config", &malformed, "--out", out]), "line 2");
+    let unknown = write(&dir, "unknown.toml", "[locomotion.ppo]\nclipp = 0.2\n");
+    let e = alam(&["train", "--config", &unknown, "--out", out]);
+    assert_clean_error(&e, "locomotion.ppo");
+    assert_clean_error(&e, "clipp");
+    let range = write(&dir, "range.toml", "[manipulation.ppo]\ngamma = 1.5\n");
+    assert_clean_error(&alam(&["train", "--config", &range, "--out", out]), "manipulation.ppo.gamma must be in (0, 1]");
+    let wrong_type = write(&dir, "type.toml", "[task.sim]\ndt = \"fast\"\n");
+    assert_clean_error(&alam(&["train", "--config", &wrong_type, "--out", out]), "task.sim.dt");
+    assert!(!out_dir.exists(), "nothing written for a bad config");
+}
+
+#[test]
+fn a_finished_run_is_not_overwritten_and_bad_checkpoints_are_clean_errors() {
+    let dir = scratch("refuse");
+    let out_dir = dir.join("run");
+    let out = out_dir.to_str().unwrap();
+    let smoke = repo("configs/smoke.toml");
+    ok(&alam(&["train", "--config", &smoke, "--out", out]));
+    let config_before = std::fs::read(out_dir.join("config.toml")).unwrap();
+    let mcap_before = std::fs::read(out_dir.join("train.mcap")).unwrap();
+    assert_clean_error(&alam(&["train", "--config", &smoke, "--out", out]), "already holds a finished run");
+    assert_eq!(std::fs::read(out_dir.join("config.toml")).unwrap(), config_before, "config untouched");
+    assert_eq!(std::fs::read(out_dir.join("train.mcap")).unwrap(), mcap_before, "log untouched");
+    // A folder with other things in it is refused too.
+    let other = write(&dir.join("other"), "notes.txt", "mine");
+    let other_dir = Path::new(&other).parent().unwrap().to_str().unwrap().to_string();
+    assert_clean_error(&alam(&["train", "--config", &smoke, "--out", &other_dir]), "holds no alam run");
+    // --resume of a finished run does nothing and succeeds.
+    ok(&alam(&["train", "--out", out, "--resume"]));
+    // --resume where there is no run.
+    assert_clean_error(&alam(&["train", "--out", dir.join("empty").to_str().unwrap(), "--resume"]), "holds no run");
+    // A corrupt checkpoint: resuming the unfinished manipulation stage reads it.
+    std::fs::remove_dir_all(out_dir.join("manipulation/final")).unwrap();
+    std::fs::write(out_dir.join("manipulation/iter_000002/state.json"), "{ not json").unwrap();
+    assert_clean_late_error(&alam(&["train", "--out", out, "--resume"]), "iter_000002/state.json");
+    // A missing earlier stage for --stage.
+    std::fs::remove_dir_all(out_dir.join("adaptation/final")).unwrap();
+    let next = dir.join("next");
+    let e =
+        alam(&["train", "--config", &smoke, "--out", next.to_str().unwrap(), "--stage", "manipulation", "--from", out]);
+    assert_clean_late_error(&e, "no finished adaptation stage");
+    // --force starts over.
+    ok(&alam(&["train", "--config", &smoke, "--out", out, "--force"]));
+    assert!(out_dir.join("manipulation/final").is_dir());
+}
+
+#[test]
+fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
+    let dir = scratch("ctrl-c");
+    let cfg =
+        std::fs::read_to_string(repo("configs/smoke.toml")).unwrap().replace("iterations = 6", "iterations = 400");
+    let config = write(&dir, "long.toml", &cfg);
+    let out_dir = dir.join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_alam"))
+        .args(["train", "--config", &config, "--out", out_dir.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with("locomotion 5/") {
+            break;
+        }
+    }
+    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "exit 0 after Ctrl-C: {rest:?}");
+    let last = rest.last().unwrap();
+    assert!(last.contains("--resume"), "says how to resume: {rest:?}");
+    let stopped: u64 = last.split("iteration ").nth(1).unwrap().split(';').next().unwrap().parse().unwrap();
+    assert!(out_dir.join(format!("locomotion/iter_{stopped:06}")).is_dir(), "checkpoint at {stopped}");
+    assert!(!out_dir.join("locomotion/final").exists());
+    // Shorten the rest of stage 1 in the run's own config (a resumed run keeps that config).
+    let resolved = std::fs::read_to_string(out_dir.join("config.toml")).unwrap();
+    assert!(resolved.contains("iterations = 400"));
+    let shorter = resolved.replace("iterations = 400", &format!("iterations = {}", stopped + 2));
+    std::fs::write(out_dir.join("config.toml"), shorter).unwrap();
+    let out = alam(&["train", "--out", out_dir.to_str().unwrap(), "--resume"]);
+    ok(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(&format!("locomotion {}/", stopped + 1)), "continues after {stopped}: {stderr}");
+    assert!(out_dir.join("manipulation/final").is_dir());
+}

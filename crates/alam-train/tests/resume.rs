@@ -1,0 +1,98 @@
+//! A run stopped at a checkpoint and resumed ends bit-identical to an uninterrupted run.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use burn::tensor::{Device, Tensor, TensorData};
+
+use alam_ppo::Runner;
+use alam_task::ObsLayout;
+use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome, train};
+
+/// Raises the stop flag after `at` iterations of `stage`, as Ctrl-C does.
+struct StopAt {
+    stage: Stage,
+    at: u64,
+    flag: Arc<AtomicBool>,
+}
+
+impl Progress for StopAt {
+    fn iteration(&mut self, r: &IterationReport) {
+        if r.stage == self.stage && r.iteration == self.at {
+            self.flag.store(true, Ordering::SeqCst);
+        }
+    }
+}
+
+fn smoke() -> TrainConfig {
+    TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/smoke.toml")).unwrap()
+}
+
+fn run_dir(name: &str) -> RunDir {
+    let path = std::env::temp_dir().join(format!("alam-resume-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&path);
+    RunDir::new(path)
+}
+
+fn options(run: &RunDir, stop: Arc<AtomicBool>) -> TrainOptions {
+    TrainOptions { run: run.clone(), threads: Some(2), only: None, stop }
+}
+
+fn text(run: &RunDir, stage: Stage, file: &str) -> String {
+    std::fs::read_to_string(run.final_checkpoint(stage).join(file)).unwrap()
+}
+
+/// A fingerprint of a stage's final weights: its network's outputs on fixed inputs (the
+/// weight files themselves hold random parameter ids).
+fn outputs(run: &RunDir, stage: Stage) -> Vec<f32> {
+    let dir = run.final_checkpoint(stage);
+    let input = |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect() };
+    if stage == Stage::Adaptation {
+        let device = Device::flex();
+        let (module, cfg) = alam_ppo::adaptation::load_module(&dir, &device).unwrap();
+        let step = ObsLayout::locomotion().size();
+        let x = Tensor::<3>::from_data(TensorData::new(input(2 * cfg.history * step), [2, cfg.history, step]), &device);
+        return module.forward(x).into_data().try_to_vec::<f32>().unwrap();
+    }
+    let runner = Runner::from_checkpoint(&dir, 2, Device::flex().autodiff()).unwrap();
+    let [d, p, a] = runner.sizes();
+    let mut actions = vec![0.0; 2 * a];
+    runner.ppo.act_mean(&input(2 * d), &input(2 * p), &vec![1.0; 2 * a], &mut actions);
+    actions.extend(runner.ppo.values(&input(2 * d), &input(2 * p)));
+    actions
+}
+
+#[test]
+fn resume_from_a_checkpoint_equals_the_uninterrupted_run() {
+    let cfg = smoke();
+    let model = Arc::new(alam_robot::RobotModel::go1());
+
+    let straight = run_dir("straight");
+    straight.prepare_fresh(&cfg, false).unwrap();
+    let flag = Arc::new(AtomicBool::new(false));
+    let mut never = StopAt { stage: Stage::Locomotion, at: u64::MAX, flag: flag.clone() };
+    assert_eq!(train(model.clone(), &cfg, &options(&straight, flag), &mut never).unwrap(), TrainOutcome::Finished);
+
+    // Stop at locomotion's periodic checkpoint (iteration 3 of 6), then at adaptation's (2 of 4).
+    let resumed = run_dir("resumed");
+    resumed.prepare_fresh(&cfg, false).unwrap();
+    for (stage, at) in [(Stage::Locomotion, 3), (Stage::Adaptation, 2)] {
+        let flag = Arc::new(AtomicBool::new(false));
+        let mut stop = StopAt { stage, at, flag: flag.clone() };
+        let outcome = train(model.clone(), &cfg, &options(&resumed, flag), &mut stop).unwrap();
+        assert_eq!(outcome, TrainOutcome::Interrupted { stage, iteration: at });
+        assert!(resumed.checkpoint(stage, at).is_dir());
+        assert!(!resumed.stage_finished(stage));
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let mut never = StopAt { stage: Stage::Locomotion, at: u64::MAX, flag: flag.clone() };
+    assert_eq!(train(model, &cfg, &options(&resumed, flag), &mut never).unwrap(), TrainOutcome::Finished);
+
+    for stage in Stage::ALL {
+        assert_eq!(outputs(&straight, stage), outputs(&resumed, stage), "{stage:?} weights");
+        assert_eq!(text(&straight, stage, "state.json"), text(&resumed, stage, "state.json"), "{stage:?} state");
+    }
+    // Each invocation wrote its own log part.
+    assert!(resumed.path.join("train.mcap").is_file() && resumed.path.join("train.3.mcap").is_file());
+}
