@@ -44,11 +44,16 @@ fn assert_clean_late_error(out: &Output, needle: &str) {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
-/// Topic → (schema name, schema encoding, message count), and the JSON records per topic.
-fn read_mcap(path: &Path) -> (BTreeMap<String, (String, String, usize)>, BTreeMap<String, Vec<serde_json::Value>>) {
+/// Topic → (schema name, schema encoding, message count).
+type Channels = BTreeMap<String, (String, String, usize)>;
+/// Topic → the JSON records logged there.
+type Records = BTreeMap<String, Vec<serde_json::Value>>;
+
+/// The channels of an MCAP file and its JSON records.
+fn read_mcap(path: &Path) -> (Channels, Records) {
     let bytes = std::fs::read(path).unwrap();
-    let mut counts = BTreeMap::<String, (String, String, usize)>::new();
-    let mut json = BTreeMap::<String, Vec<serde_json::Value>>::new();
+    let mut counts = Channels::new();
+    let mut json = Records::new();
     for msg in mcap::MessageStream::new(&bytes).unwrap() {
         let msg = msg.unwrap();
         let (name, enc) = msg.channel.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap_or_default();
