@@ -1,6 +1,7 @@
 //! `alam`: the command-line tool. Thin: parsing, files and printing; the work is in the libraries.
 
 mod bench;
+mod export;
 mod play;
 mod train;
 
@@ -30,6 +31,8 @@ enum Command {
     },
     /// Train the locomotion policy, its adaptation module, then the manipulation & base-command policy.
     Train(train::TrainArgs),
+    /// Export a run's policies (ONNX, safetensors) with the metadata a robot needs (policy.json).
+    ExportWeights(export::ExportArgs),
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
     /// Print the observation layouts (term, offset, size, scale, noise) of every policy input.
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::Bench { what } => bench::run(what, model),
         Command::Play(args) => play::run(args, model),
         Command::Train(args) => train::run(args, model),
+        Command::ExportWeights(args) => export::run(args),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });
     match result {

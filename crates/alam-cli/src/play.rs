@@ -40,6 +40,22 @@ pub struct PlayArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Roll out a trained run's policies (locomotion on ẑ + manipulation & base command).
+    #[arg(long, value_name = "DIR")]
+    run: Option<PathBuf>,
+    /// With --run: one fixed goal for every env, x,y,z in m from its start (default: the
+    /// training goal sampling).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_goal, requires = "run")]
+    goal: Option<[f32; 3]>,
+}
+
+fn parse_goal(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> =
+        s.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("expected three numbers x,y,z, got {s:?}")),
+    }
 }
 
 /// What the robot did during a rollout.
@@ -58,6 +74,15 @@ pub struct PlaySummary {
     pub env_faults: u64,
     pub mean_feet_in_contact: f32,
     pub max_joint_drift_m: f32,
+    /// With --run: distance from the manipulation foot to the goal at the end, mean over envs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_goal_distance_m: Option<f32>,
+    /// With --run: the smallest foot–goal distance reached, mean over envs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_goal_distance_m: Option<f32>,
+    /// With --run: how many env-steps each leg (FR, FL, RR, RL) was the manipulation leg.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub manipulation_leg_steps: Option<[u64; 4]>,
 }
 
 /// Envs drawn in the MCAP scene at most (the rest are simulated and summarised only).
@@ -66,11 +91,14 @@ const MAX_LOGGED_ENVS: usize = 16;
 pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     anyhow::ensure!(a.envs >= 1, "--envs must be ≥ 1, got {}", a.envs);
     anyhow::ensure!(a.seconds > 0.0 && a.seconds.is_finite(), "--seconds must be > 0, got {}", a.seconds);
+    if let Some(run) = &a.run {
+        return play_run(&a, run, model);
+    }
     let cfg = SimConfig::nominal();
     let model = Arc::new(model);
     let mut sim =
         BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut log = match &a.out {
+    let log = match &a.out {
         Some(path) => Some(McapLog::create(path).with_context(|| format!("--out {}", path.display()))?),
         None => None,
     };
@@ -132,10 +160,18 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
         env_faults: sim.faults(),
         mean_feet_in_contact: feet as f32 / n.max(1) as f32,
         max_joint_drift_m: drift,
+        final_goal_distance_m: None,
+        min_goal_distance_m: None,
+        manipulation_leg_steps: None,
     };
+    finish(&a, summary, log, steps as f64 * policy_dt)
+}
+
+/// Writes the summary into the log, closes it and prints the summary.
+fn finish(a: &PlayArgs, summary: PlaySummary, mut log: Option<McapLog>, t_end: f64) -> anyhow::Result<()> {
     let value = serde_json::to_value(&summary)?;
     if let Some(mut log) = log.take() {
-        log.log_json("/summary", &summary_schema(), &value, steps as f64 * policy_dt);
+        log.log_json("/summary", &summary_schema(), &value, t_end);
         let path = log.finish()?;
         eprintln!("wrote {}", path.display());
     }
@@ -159,8 +195,113 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
             summary.mean_feet_in_contact,
             summary.max_joint_drift_m
         );
+        if let (Some(f), Some(m), Some(legs)) =
+            (summary.final_goal_distance_m, summary.min_goal_distance_m, summary.manipulation_leg_steps)
+        {
+            println!(
+                "foot–goal distance final {f:.3} m · closest {m:.3} m · manipulation leg steps FR/FL/RR/RL {legs:?}"
+            );
+        }
     }
     Ok(())
+}
+
+/// `alam play --run`: the trained policies with leg selection, on nominal domain parameters.
+fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::Result<()> {
+    use alam_ppo::VecEnv;
+    let dir = alam_train::RunDir::new(run.to_path_buf());
+    anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
+    let alam_train::export::TrainedPolicies { locomotion, manipulation, config } =
+        alam_train::export::TrainedPolicies::load(&dir, a.envs)?;
+    let mut task_cfg = config.task.clone();
+    task_cfg.obs_noise = 0.0;
+    task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
+    let model = Arc::new(model);
+    let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, a.threads)?;
+    if let Some([x, y, z]) = a.goal {
+        for i in 0..a.envs {
+            let start = task.sim().state(i).base_position;
+            task.set_goal(i, nalgebra::Vector3::new(start.x + x, start.y + y, z));
+        }
+    }
+    let mut env = alam_train::envs::ManipulationEnv::new(task, locomotion);
+    let log = match &a.out {
+        Some(path) => Some(McapLog::create(path).with_context(|| format!("--out {}", path.display()))?),
+        None => None,
+    };
+    let names = alam_log::body_names(&model);
+    let logged = a.envs.min(MAX_LOGGED_ENVS);
+    if let Some(log) = &log {
+        log.log_env_origins(logged, 1.0, 0.0);
+        log.log_robot(&model, logged, 0.0);
+    }
+    let policy_dt = task_cfg.policy_dt() as f64;
+    let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
+    let n = a.envs;
+    let (mut obs, mut none) = (vec![0.0; n * env.obs_size()], Vec::new());
+    let mut actions = vec![0.0; n * alam_task::MANIPULATION_ACTIONS];
+    let mut transition = alam_ppo::Transition::new(n);
+    let (mut hmin, mut hmax, mut hsum, mut count) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64, 0u64);
+    let (mut roll, mut pitch, mut feet, mut drift) = (0.0f32, 0.0f32, 0u64, 0.0f32);
+    let (mut falls, mut timeouts) = (0u32, 0u32);
+    let mut closest = vec![f32::INFINITY; n];
+    let mut last_distance = vec![0.0f32; n];
+    let mut leg_steps = [0u64; 4];
+    for step in 0..steps {
+        env.observe(&mut obs, &mut none);
+        alam_train::export::mean_actions(&manipulation, &obs, &mut actions);
+        // Distances are measured on the simulated foot before the step's reset.
+        env.step(&actions, &mut transition);
+        let t = (step + 1) as f64 * policy_dt;
+        for i in 0..n {
+            let s = env.task.sim().state(i);
+            let leg = env.task.manipulation_leg(i);
+            leg_steps[leg] += 1;
+            let d = (s.foot_pos_world[leg] - env.task.goal_world(i)).norm();
+            closest[i] = closest[i].min(d);
+            last_distance[i] = d;
+            if transition.done[i] {
+                if transition.timeout[i] { timeouts += 1 } else { falls += 1 }
+            }
+            let h = s.base_position.z;
+            hmin = hmin.min(h);
+            hmax = hmax.max(h);
+            hsum += h as f64;
+            count += 1;
+            let (r, p) = s.roll_pitch();
+            roll = roll.max(r.abs());
+            pitch = pitch.max(p.abs());
+            feet += s.foot_contact.iter().filter(|&&c| c).count() as u64;
+            let (world, r) = env.task.sim().world_of(i);
+            drift = drift.max(world.max_joint_drift(r));
+            if let Some(log) = &log
+                && i < logged
+            {
+                log.log_poses(i, &names, &env.task.sim().body_poses(i), t);
+                log.log_goal(i, env.task.goal_world(i), t);
+            }
+        }
+    }
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let summary = PlaySummary {
+        policy: format!("run {}", run.display()),
+        envs: n,
+        seconds: a.seconds,
+        trunk_height_min: hmin,
+        trunk_height_mean: (hsum / count.max(1) as f64) as f32,
+        trunk_height_max: hmax,
+        max_abs_roll: roll,
+        max_abs_pitch: pitch,
+        falls,
+        timeouts,
+        env_faults: env.task.sim().faults(),
+        mean_feet_in_contact: feet as f32 / count.max(1) as f32,
+        max_joint_drift_m: drift,
+        final_goal_distance_m: Some(mean(&last_distance)),
+        min_goal_distance_m: Some(mean(&closest)),
+        manipulation_leg_steps: Some(leg_steps),
+    };
+    finish(a, summary, log, steps as f64 * policy_dt)
 }
 
 fn summary_schema() -> serde_json::Value {

@@ -94,8 +94,41 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     for term in ["lin_vel_xy_tracking", "gravitational_moment", "feet_area"] {
         assert!(loco[0]["terms"][term].is_number(), "{term} in {}", loco[0]);
     }
-    eprintln!("{:#}", loco[0]);
-    eprintln!("{:#}", json["/train/manipulation"][0]);
+
+    // The trained run plays (leg selection, a fixed goal) and exports.
+    let run = out_dir.to_str().unwrap();
+    let mcap = out_dir.join("play.mcap");
+    let out = alam(&[
+        "play",
+        "--run",
+        run,
+        "--goal",
+        "0.6,0.1,0.3",
+        "--seconds",
+        "1",
+        "--envs",
+        "2",
+        "--json",
+        "--out",
+        mcap.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["manipulation_leg_steps"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).sum::<u64>(), 100);
+    assert!(v["min_goal_distance_m"].as_f64().unwrap() <= v["final_goal_distance_m"].as_f64().unwrap() + 1e-6);
+    let (counts, _) = read_mcap(&mcap);
+    assert_eq!(counts["/tf"].2, 50 * 2 + 1, "{counts:?}");
+    let out = alam(&["export-weights", "--run", run]);
+    ok(&out);
+    for f in
+        ["locomotion.onnx", "manipulation.onnx", "locomotion.safetensors", "manipulation.safetensors", "policy.json"]
+    {
+        assert!(out_dir.join("export").join(f).is_file(), "{f}");
+    }
+    let bad = alam(&["play", "--run", run, "--goal", "1,2"]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.starts_with("error:") && stderr.contains("--goal"), "{stderr}");
+    assert_clean_error(&alam(&["export-weights", "--run", "/nonexistent/run"]), "not a run folder");
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> String {

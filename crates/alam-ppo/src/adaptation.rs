@@ -67,16 +67,16 @@ impl AdaptationConfig {
 /// The RMA-style temporal convolution encoder.
 #[derive(Module, Debug)]
 pub struct ConvHistory {
-    embed: Linear,
-    convs: Vec<Conv1d>,
-    head: Linear,
+    pub(crate) embed: Linear,
+    pub(crate) convs: Vec<Conv1d>,
+    pub(crate) head: Linear,
 }
 
 /// φ: history `[batch, H, step]` → ẑ `[batch, latent]`.
 #[derive(Module, Debug)]
 pub struct AdaptationModule {
-    mlp: Option<Mlp>,
-    conv: Option<ConvHistory>,
+    pub(crate) mlp: Option<Mlp>,
+    pub(crate) conv: Option<ConvHistory>,
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, rng: &mut LearnerRng, device: &Device) -> Conv1d {

@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod env;
 pub mod modules;
 pub mod normalizer;
+pub mod onnx;
 pub mod pendulum;
 pub mod ppo;
 pub mod rng;

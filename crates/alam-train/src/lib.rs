@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod envs;
+pub mod export;
 pub mod metrics;
 pub mod pipeline;
 pub mod run;

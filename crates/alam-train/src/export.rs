@@ -1,0 +1,256 @@
+//! `export-weights`: a trained run's two deterministic policies as ONNX and safetensors, with
+//! `policy.json`: everything a robot needs to run them (observation layouts and scales,
+//! action scale, default joint positions, PD gains, joint and leg order, control rate,
+//! history length) and one test vector per network.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use alam_ppo::onnx::{Dim, Graph};
+use alam_ppo::student::Student;
+use alam_ppo::{CheckpointError, Runner};
+use alam_robot::{LEG_NAMES, NUM_JOINTS, default_joint_pose, joint_name};
+use alam_task::{MANIPULATION_ACTIONS, ObsLayout};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::{Device, Tensor};
+use serde_json::{Value, json};
+
+use crate::config::TrainConfig;
+use crate::pipeline::Stage;
+use crate::run::{RunDir, write_atomically};
+
+/// Errors of an export.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The run lacks a stage or its config.
+    #[error("{0}")]
+    Run(String),
+    /// A checkpoint could not be read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// Writing failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+/// Which files to write.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Formats {
+    /// ONNX graphs.
+    pub onnx: bool,
+    /// safetensors weights.
+    pub safetensors: bool,
+}
+
+/// The two trained policies of a run, ready to run or export.
+pub struct TrainedPolicies {
+    /// The locomotion policy on ẑ.
+    pub locomotion: Student,
+    /// The manipulation & base-command policy (its runner holds the normaliser).
+    pub manipulation: Runner,
+    /// The run's config.
+    pub config: TrainConfig,
+}
+
+impl TrainedPolicies {
+    /// Loads a finished run's policies for `envs` envs.
+    pub fn load(run: &RunDir, envs: usize) -> Result<Self, ExportError> {
+        let config = run.config().map_err(|e| ExportError::Run(e.to_string()))?;
+        let need = |stage| run.require_final(stage).map_err(ExportError::Run);
+        let locomotion = Student::from_checkpoints(&need(Stage::Locomotion)?, &need(Stage::Adaptation)?, envs)?;
+        let manipulation = Runner::from_checkpoint(&need(Stage::Manipulation)?, envs, Device::flex().autodiff())?;
+        Ok(Self { locomotion, manipulation, config })
+    }
+}
+
+/// Mean actions of a policy without privileged inputs from raw observations.
+pub fn mean_actions(runner: &Runner, obs: &[f32], actions: &mut [f32]) {
+    let mut x = obs.to_vec();
+    if let Some(nz) = &runner.obs_normalizer {
+        nz.normalize(&mut x);
+    }
+    let ones = vec![1.0; actions.len()];
+    runner.ppo.act_mean(&x, &[], &ones, actions);
+}
+
+/// The locomotion graph: `obs` [N, 65] raw and `history` [N, H, 65] (normalised, zeros at an
+/// episode's start) → `actions` [N, 12] and `next_history` [N, H, 65] (feed it back).
+pub fn locomotion_graph(student: &Student) -> Graph {
+    let (d, h) = (student.obs_size(), student.history_len());
+    let mut g = Graph::default();
+    let obs = g.input("obs", &[Dim::Named("batch"), Dim::Fixed(d)]);
+    let history = g.input("history", &[Dim::Named("batch"), Dim::Fixed(h), Dim::Fixed(d)]);
+    let n = g.normalize(&obs, student.normalizer());
+    let newest = g.unsqueeze(&n, 1);
+    let tail = g.slice_axis1_from(&history, 1);
+    let next = g.concat(&[&tail, &newest], 1);
+    let z_hat = g.adaptation(&next, student.adaptation());
+    let x = g.concat(&[&n, &z_hat], 1);
+    let a = g.mlp(&x, &student.actor_critic().actor);
+    g.output(&a, "actions", &[Dim::Named("batch"), Dim::Fixed(NUM_JOINTS)]);
+    g.output(&next, "next_history", &[Dim::Named("batch"), Dim::Fixed(h), Dim::Fixed(d)]);
+    g
+}
+
+/// The manipulation graph: `obs` [N, 65] raw → `actions` [N, 6] (a_man, a_cmd).
+pub fn manipulation_graph(runner: &Runner) -> Graph {
+    let d = runner.sizes()[0];
+    let mut g = Graph::default();
+    let obs = g.input("obs", &[Dim::Named("batch"), Dim::Fixed(d)]);
+    let n = g.normalize(&obs, runner.obs_normalizer.as_ref());
+    let a = g.mlp(&n, &runner.ppo.model().actor);
+    g.output(&a, "actions", &[Dim::Named("batch"), Dim::Fixed(MANIPULATION_ACTIONS)]);
+    g
+}
+
+/// Collects every float parameter of a module with its path.
+struct Collect {
+    prefix: String,
+    path: Vec<String>,
+    out: Vec<(String, Vec<usize>, Vec<f32>)>,
+}
+
+impl ModuleVisitor for Collect {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let dims = t.dims().to_vec();
+        let data = t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32");
+        let name = std::iter::once(self.prefix.clone()).chain(self.path.iter().cloned()).collect::<Vec<_>>().join(".");
+        self.out.push((name, dims, data));
+    }
+}
+
+fn collect<M: Module>(prefix: &str, m: &M, out: &mut Vec<(String, Vec<usize>, Vec<f32>)>) {
+    let mut c = Collect { prefix: prefix.to_string(), path: Vec::new(), out: Vec::new() };
+    m.visit(&mut c);
+    out.extend(c.out);
+}
+
+fn safetensors_bytes(tensors: &[(String, Vec<usize>, Vec<f32>)], meta: HashMap<String, String>) -> Vec<u8> {
+    let raw: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .iter()
+        .map(|(n, d, v)| (n.clone(), d.clone(), v.iter().flat_map(|x| x.to_le_bytes()).collect()))
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = raw
+        .iter()
+        .map(|(n, d, b)| {
+            let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, d.clone(), b).expect("consistent");
+            (n.clone(), view)
+        })
+        .collect();
+    safetensors::serialize(views, Some(meta)).expect("serialises")
+}
+
+fn normalizer_tensors(
+    prefix: &str,
+    nz: Option<&alam_ppo::normalizer::Normalizer>,
+) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let Some(nz) = nz else { return Vec::new() };
+    let mean: Vec<f32> = nz.mean.iter().map(|&m| m as f32).collect();
+    let std: Vec<f32> = nz.var.iter().map(|&v| (v.sqrt() + nz.eps) as f32).collect();
+    vec![(format!("{prefix}.obs_mean"), vec![mean.len()], mean), (format!("{prefix}.obs_std"), vec![std.len()], std)]
+}
+
+/// A deterministic test input: values in [−1, 1).
+pub fn test_input(n: usize, salt: u64) -> Vec<f32> {
+    let mut s = 0x2545_F491_4F6C_DD1D ^ salt;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Writes the exports of `run` into `out`; returns the files written.
+pub fn export_run(run: &RunDir, out: &Path, formats: Formats) -> Result<Vec<PathBuf>, ExportError> {
+    let mut p = TrainedPolicies::load(run, 1)?;
+    std::fs::create_dir_all(out).map_err(|source| ExportError::Io { path: out.to_path_buf(), source })?;
+    let mut written = Vec::new();
+    let mut put = |name: &str, bytes: &[u8]| -> Result<(), ExportError> {
+        let path = out.join(name);
+        write_atomically(&path, bytes).map_err(|source| ExportError::Io { path: path.clone(), source })?;
+        written.push(path);
+        Ok(())
+    };
+    let producer = concat!("alam ", env!("CARGO_PKG_VERSION"));
+    if formats.onnx {
+        put("locomotion.onnx", &locomotion_graph(&p.locomotion).to_model_bytes("alam_locomotion", producer))?;
+        put("manipulation.onnx", &manipulation_graph(&p.manipulation).to_model_bytes("alam_manipulation", producer))?;
+    }
+    if formats.safetensors {
+        let meta = |what: &str| HashMap::from([("alam".to_string(), what.to_string())]);
+        let mut loco = Vec::new();
+        collect("actor", &p.locomotion.actor_critic().actor, &mut loco);
+        collect("adaptation", p.locomotion.adaptation(), &mut loco);
+        loco.extend(normalizer_tensors("normalizer", p.locomotion.normalizer()));
+        put("locomotion.safetensors", &safetensors_bytes(&loco, meta("locomotion policy on ẑ; see policy.json")))?;
+        let mut manip = Vec::new();
+        collect("actor", &p.manipulation.ppo.model().actor, &mut manip);
+        manip.extend(normalizer_tensors("normalizer", p.manipulation.obs_normalizer.as_ref()));
+        put("manipulation.safetensors", &safetensors_bytes(&manip, meta("manipulation & base-command policy")))?;
+    }
+    // Test vectors: what alam computes for one input (the locomotion history starts empty).
+    let (dl, h) = (p.locomotion.obs_size(), p.locomotion.history_len());
+    let loco_obs = test_input(dl, 1);
+    let mut loco_actions = vec![0.0; NUM_JOINTS];
+    p.locomotion.clear();
+    p.locomotion.act(&loco_obs, &[true], &[1.0; NUM_JOINTS], &mut loco_actions);
+    let dm = p.manipulation.sizes()[0];
+    let manip_obs = test_input(dm, 2);
+    let mut manip_actions = vec![0.0; MANIPULATION_ACTIONS];
+    mean_actions(&p.manipulation, &manip_obs, &mut manip_actions);
+    let cfg = &p.config;
+    let task = &cfg.task;
+    let json = json!({
+        "format": "alam-policy-1",
+        "control_rate_hz": 1.0 / task.policy_dt(),
+        "sim_dt": task.sim.dt,
+        "decimation": task.sim.decimation,
+        "action_scale": task.action_scale,
+        "pd_gains": { "kp": task.sim.kp, "kd": task.sim.kd },
+        "joint_names": (0..NUM_JOINTS).map(joint_name).collect::<Vec<_>>(),
+        "leg_order": LEG_NAMES,
+        "default_joint_positions": default_joint_pose(),
+        "joint_targets": "q_target = default_joint_positions + action_scale × actions for the locomotion legs; the manipulation leg's joints follow a_man (see README)",
+        "leg_selection": task.leg_selection,
+        "command_ranges": task.commands,
+        "locomotion": {
+            "onnx": "locomotion.onnx",
+            "safetensors": "locomotion.safetensors",
+            "inputs": { "obs": [Value::from("batch"), Value::from(dl)], "history": [Value::from("batch"), Value::from(h), Value::from(dl)] },
+            "outputs": { "actions": [Value::from("batch"), Value::from(NUM_JOINTS)], "next_history": [Value::from("batch"), Value::from(h), Value::from(dl)] },
+            "history_length": h,
+            "history": "normalised observations, oldest first; zeros at an episode's start; feed next_history back as history",
+            "normalization": "inside the graph: (obs − obs_mean) / obs_std",
+            "observation": ObsLayout::locomotion(),
+            "actions_masked": "multiply the manipulation leg's three joints by 0 (leg_state = 0)",
+            "test_vector": { "obs": loco_obs, "history": "zeros", "actions": loco_actions },
+        },
+        "manipulation": {
+            "onnx": "manipulation.onnx",
+            "safetensors": "manipulation.safetensors",
+            "inputs": { "obs": [Value::from("batch"), Value::from(dm)] },
+            "outputs": { "actions": [Value::from("batch"), Value::from(MANIPULATION_ACTIONS)] },
+            "actions": ["a_man (3): manipulation leg joint deltas × action_scale", "a_cmd (3): base command (v_x, v_y, yaw rate) scaled to command_ranges"],
+            "normalization": "inside the graph: (obs − obs_mean) / obs_std",
+            "observation": ObsLayout::manipulation(),
+            "test_vector": { "obs": manip_obs, "actions": manip_actions },
+        },
+    });
+    put("policy.json", serde_json::to_string_pretty(&json).expect("serialises").as_bytes())?;
+    Ok(written)
+}
