@@ -30,9 +30,9 @@ pub struct TrainArgs {
     /// Override the config's seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Run only this stage (locomotion, adaptation, manipulation), reading the earlier
-    /// stages' final checkpoints from --from.
-    #[arg(long, value_name = "STAGE", requires = "from")]
+    /// Run only this stage (locomotion, adaptation, manipulation); a later stage reads the
+    /// earlier stages' final checkpoints from --from.
+    #[arg(long, value_name = "STAGE")]
     stage: Option<String>,
     /// The run folder whose earlier stages --stage builds on.
     #[arg(long, value_name = "DIR", requires = "stage")]
@@ -81,16 +81,25 @@ impl Progress for Bars {
 
 pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     anyhow::ensure!(a.threads != Some(0), "--threads must be ≥ 1, got 0");
-    let only = match (&a.stage, &a.from) {
-        (Some(name), Some(from)) => {
+    let only = match &a.stage {
+        Some(name) => {
             let stage = Stage::from_name(name).ok_or_else(|| {
                 anyhow::anyhow!("--stage {name}: expected one of locomotion, adaptation, manipulation")
             })?;
-            let source = RunDir::new(from.clone());
-            anyhow::ensure!(source.exists(), "--from {}: not a run folder (no config.toml)", from.display());
-            Some((stage, from.clone()))
+            let from = match (&a.from, stage) {
+                (Some(from), _) => {
+                    let source = RunDir::new(from.clone());
+                    anyhow::ensure!(source.exists(), "--from {}: not a run folder (no config.toml)", from.display());
+                    from.clone()
+                }
+                (None, Stage::Locomotion) => a.out.clone(),
+                (None, _) => {
+                    anyhow::bail!("--stage {name} needs --from DIR: the run whose earlier stages it builds on")
+                }
+            };
+            Some((stage, from))
         }
-        _ => None,
+        None => None,
     };
     let given = match &a.config {
         Some(path) => Some(TrainConfig::load(path)?),

@@ -231,3 +231,29 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
     assert!(stderr.contains(&format!("locomotion {}/", stopped + 1)), "continues after {stopped}: {stderr}");
     assert!(out_dir.join("manipulation/final").is_dir());
 }
+
+/// Stage 1 learns on the Go1: over 60 iterations of 512 envs the mean step reward rises and
+/// episodes get longer. Minutes in release: `cargo test --release -p alam-cli --test train -- --ignored`.
+#[test]
+#[ignore]
+fn locomotion_reward_rises_over_sixty_iterations() {
+    let dir = scratch("learns");
+    let config = write(
+        &dir,
+        "learn.toml",
+        "seed = 2\n[task]\nonly_positive_rewards = true\n[locomotion]\nenvs = 512\niterations = 60\nsave_every = 1000\n\
+         [locomotion.ppo.network]\nactor_hidden = [128, 64]\ncritic_hidden = [128, 64]\ninit_std = 0.5\n[log]\nscene_every = 0\n",
+    );
+    let out_dir = dir.join("run");
+    let out = alam(&["train", "--config", &config, "--out", out_dir.to_str().unwrap(), "--stage", "locomotion"]);
+    ok(&out);
+    let (_, json) = read_mcap(&out_dir.join("train.mcap"));
+    let loco = &json["/train/locomotion"];
+    let mean = |r: &[serde_json::Value], k: &str| r.iter().filter_map(|v| v[k].as_f64()).sum::<f64>() / r.len() as f64;
+    let (first, last) = (&loco[..5], &loco[loco.len() - 5..]);
+    let (r0, r1) = (mean(first, "mean_step_reward"), mean(last, "mean_step_reward"));
+    let (l0, l1) = (mean(first, "mean_episode_length"), mean(last, "mean_episode_length"));
+    eprintln!("mean step reward {r0:.3e} → {r1:.3e}; episode length {l0:.0} → {l1:.0}");
+    assert!(r1 > 2.0 * r0, "reward {r0} → {r1}");
+    assert!(l1 > 2.0 * l0, "episode length {l0} → {l1}");
+}

@@ -7,12 +7,12 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use crate::checkpoint::{CheckpointError, read_json, write_dir_atomically, write_json};
-use crate::modules::{Mlp, linear};
+use crate::modules::{Mlp, elu, linear};
 use crate::rng::LearnerRng;
 
 /// Architecture of φ.
@@ -123,11 +123,11 @@ impl AdaptationModule {
             return mlp.forward(history.reshape([b, h * s]));
         }
         let c = self.conv.as_ref().expect("one architecture is set");
-        let e = activation::elu(c.embed.forward(history.reshape([b * h, s])), 1.0);
+        let e = elu(c.embed.forward(history.reshape([b * h, s])));
         let width = e.dims()[1];
         let mut x = e.reshape([b, h, width]).swap_dims(1, 2);
         for conv in &c.convs {
-            x = activation::elu(conv.forward(x), 1.0);
+            x = elu(conv.forward(x));
         }
         let [_, ch, len] = x.dims();
         c.head.forward(x.reshape([b, ch * len]))

@@ -3,7 +3,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::Linear;
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::rng::LearnerRng;
 
@@ -15,6 +15,15 @@ pub(crate) fn linear(input: usize, output: usize, rng: &mut LearnerRng, device: 
     let weight = Tensor::<2>::from_data(TensorData::new(draw(input * output), [input, output]), device);
     let bias = Tensor::<1>::from_data(TensorData::new(draw(output), [output]), device);
     Linear { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)) }
+}
+
+/// ELU (α = 1) as x − m + exp(m) − 1 with m = min(x, 0): the same function as burn's `elu`,
+/// whose backward pass evaluates exp(x) on positive inputs too, overflows past x ≈ 88 and
+/// turns the gradient into NaN (inf × 0); here exp never sees a positive argument, and the
+/// gradient is 1 − m' + exp(m)·m' (1 at x ≥ 0, eˣ below).
+pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    let m = x.clone().clamp_max(0.0);
+    x - m.clone() + m.exp().sub_scalar(1.0)
 }
 
 /// A multilayer perceptron with ELU between layers and a linear output.
@@ -43,7 +52,7 @@ impl Mlp {
         for (i, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);
             if i + 1 < n {
-                x = activation::elu(x, 1.0);
+                x = elu(x);
             }
         }
         x

@@ -83,6 +83,8 @@ pub struct UpdateStats {
     pub backward_seconds: f64,
     /// Seconds in the optimiser step.
     pub optimizer_seconds: f64,
+    /// Mini-batches whose gradient was not finite, so no step was taken.
+    pub skipped_steps: u32,
 }
 
 /// Where [`Ppo::act`] writes, per row: actions, log-probabilities, means and values.
@@ -374,8 +376,14 @@ impl Ppo {
                 stats.forward_seconds += t_forward.elapsed().as_secs_f64();
                 let t_backward = std::time::Instant::now();
                 let mut grads = GradientsParams::from_grads(loss.backward(), self.model());
-                clip_global_grad_norm(self.model(), &mut grads, self.cfg.max_grad_norm);
+                let norm = clip_global_grad_norm(self.model(), &mut grads, self.cfg.max_grad_norm);
                 stats.backward_seconds += t_backward.elapsed().as_secs_f64();
+                if !norm.is_finite() {
+                    // An overflow (e.g. exp of a huge log-ratio) would put NaN into every
+                    // weight: skip this mini-batch's step instead.
+                    stats.skipped_steps += 1;
+                    continue;
+                }
                 let t_step = std::time::Instant::now();
                 let model = self.model.take().expect("model present");
                 self.model = Some(self.optim.step(self.learning_rate, model, grads));

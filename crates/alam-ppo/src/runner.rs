@@ -85,8 +85,10 @@ pub struct Runner {
     transition: Transition,
     episode_return: Vec<f32>,
     episode_length: Vec<u32>,
-    /// `obs` holds the envs' current (normalised) observations, folded into the statistics.
+    /// Whether `obs` holds the envs' current (normalised) observations; if not, whether the
+    /// next observation is new data for the statistics.
     have_obs: bool,
+    fold_next: bool,
     sizes: [usize; 3],
 }
 
@@ -116,6 +118,7 @@ impl Runner {
             episode_return: vec![0.0; n],
             episode_length: vec![0; n],
             have_obs: false,
+            fold_next: true,
             sizes,
         }
     }
@@ -131,6 +134,7 @@ impl Runner {
         self.episode_return.fill(0.0);
         self.episode_length.fill(0);
         self.have_obs = false;
+        self.fold_next = true;
     }
 
     fn observe_normalized(&mut self, env: &mut impl VecEnv, update_stats: bool) {
@@ -161,7 +165,7 @@ impl Runner {
         // Each observation is folded into the statistics once: the last one of a rollout is
         // the first of the next.
         if !self.have_obs {
-            self.observe_normalized(env, true);
+            self.observe_normalized(env, self.fold_next);
         }
         for t in 0..self.rollout.steps {
             let ro = &mut self.rollout;
@@ -318,7 +322,9 @@ impl Runner {
         self.obs_normalizer = state.obs_normalizer;
         self.privileged_normalizer = state.privileged_normalizer;
         self.iteration = state.iteration;
+        // The env goes on from where the checkpoint left it: its observations were folded in.
         self.have_obs = false;
+        self.fold_next = false;
         Ok(())
     }
 }

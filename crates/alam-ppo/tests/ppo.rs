@@ -133,3 +133,22 @@ fn ppo_learns_the_pendulum_swing_up() {
     assert!(first < -900.0, "a random policy scores about −1200, got {first}");
     assert!(last3 > -400.0, "PPO should beat −400, got {last3}");
 }
+
+#[test]
+fn elu_matches_burn_and_keeps_its_gradient_finite_for_large_inputs() {
+    let device = device();
+    let xs = [-30.0f32, -1.0, -1e-3, 0.0, 0.5, 20.0, 100.0, 1000.0];
+    let x = Tensor::<1>::from_floats(xs, &device).require_grad();
+    let y = alam_ppo::modules::elu(x.clone());
+    let reference: Vec<f32> = burn::tensor::activation::elu(x.clone().inner(), 1.0).into_data().try_to_vec::<f32>().unwrap();
+    let values: Vec<f32> = y.clone().inner().into_data().try_to_vec::<f32>().unwrap();
+    for (a, b) in values.iter().zip(&reference) {
+        assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{values:?} vs {reference:?}");
+    }
+    let grads = y.sum().backward();
+    let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    for (&xi, &gi) in xs.iter().zip(&g) {
+        let want = if xi > 0.0 { 1.0 } else { xi.exp() };
+        assert!(gi.is_finite() && (gi - want).abs() <= 1e-6, "d elu/dx at {xi}: {gi}, want {want}");
+    }
+}

@@ -333,7 +333,9 @@ fn ppo_stage<E: VecEnv + Stats>(
     );
     if let Some((it, path)) = run.latest_checkpoint(stage) {
         runner.load(&path)?;
+        // The envs restart here, as they did in the run that wrote the checkpoint.
         env = make_env(stage_seed(seed, stage, it))?;
+        runner.reset_episodes();
         ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
     }
     let (topic, schema) = (format!("/train/{}", stage.name()), metrics::ppo_schema(stage.name(), term_names));
@@ -351,7 +353,7 @@ fn ppo_stage<E: VecEnv + Stats>(
         let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
         let busy = st.rollout_seconds + st.update_seconds;
         let line = format!(
-            "{} {it}/{total} · reward/step {:+.4} · ep len {} · falls {} · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
+            "{} {it}/{total} · reward/step {:+.3e} · ep len {} · falls {} · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
             stage.name(),
             st.mean_step_reward,
             st.mean_episode_length.map_or("–".into(), |l| format!("{l:.0}")),
