@@ -140,7 +140,8 @@ fn elu_matches_burn_and_keeps_its_gradient_finite_for_large_inputs() {
     let xs = [-30.0f32, -1.0, -1e-3, 0.0, 0.5, 20.0, 100.0, 1000.0];
     let x = Tensor::<1>::from_floats(xs, &device).require_grad();
     let y = alam_ppo::modules::elu(x.clone());
-    let reference: Vec<f32> = burn::tensor::activation::elu(x.clone().inner(), 1.0).into_data().try_to_vec::<f32>().unwrap();
+    let reference: Vec<f32> =
+        burn::tensor::activation::elu(x.clone().inner(), 1.0).into_data().try_to_vec::<f32>().unwrap();
     let values: Vec<f32> = y.clone().inner().into_data().try_to_vec::<f32>().unwrap();
     for (a, b) in values.iter().zip(&reference) {
         assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{values:?} vs {reference:?}");
