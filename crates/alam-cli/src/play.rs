@@ -85,6 +85,69 @@ pub struct PlaySummary {
     pub manipulation_leg_steps: Option<[u64; 4]>,
 }
 
+/// Motion statistics over every (env, step) of a rollout.
+struct MotionStats {
+    height: (f32, f32, f64),
+    samples: u64,
+    roll: f32,
+    pitch: f32,
+    feet: u64,
+    drift: f32,
+    falls: u32,
+    timeouts: u32,
+}
+
+impl MotionStats {
+    fn new() -> Self {
+        Self {
+            height: (f32::INFINITY, f32::NEG_INFINITY, 0.0),
+            samples: 0,
+            roll: 0.0,
+            pitch: 0.0,
+            feet: 0,
+            drift: 0.0,
+            falls: 0,
+            timeouts: 0,
+        }
+    }
+
+    /// Adds env `i`'s state after a step.
+    fn add(&mut self, sim: &BatchSim, i: usize) {
+        let s = sim.state(i);
+        let h = s.base_position.z;
+        self.height = (self.height.0.min(h), self.height.1.max(h), self.height.2 + h as f64);
+        self.samples += 1;
+        let (r, p) = s.roll_pitch();
+        self.roll = self.roll.max(r.abs());
+        self.pitch = self.pitch.max(p.abs());
+        self.feet += s.foot_contact.iter().filter(|&&c| c).count() as u64;
+        let (world, r) = sim.world_of(i);
+        self.drift = self.drift.max(world.max_joint_drift(r));
+    }
+
+    fn summary(&self, policy: String, a: &PlayArgs, faults: u64) -> PlaySummary {
+        let n = self.samples.max(1);
+        PlaySummary {
+            policy,
+            envs: a.envs,
+            seconds: a.seconds,
+            trunk_height_min: self.height.0,
+            trunk_height_mean: (self.height.2 / n as f64) as f32,
+            trunk_height_max: self.height.1,
+            max_abs_roll: self.roll,
+            max_abs_pitch: self.pitch,
+            falls: self.falls,
+            timeouts: self.timeouts,
+            env_faults: faults,
+            mean_feet_in_contact: self.feet as f32 / n as f32,
+            max_joint_drift_m: self.drift,
+            final_goal_distance_m: None,
+            min_goal_distance_m: None,
+            manipulation_leg_steps: None,
+        }
+    }
+}
+
 /// Envs drawn in the MCAP scene at most (the rest are simulated and summarised only).
 const MAX_LOGGED_ENVS: usize = 16;
 
@@ -111,33 +174,18 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     let policy_dt = (cfg.dt * cfg.decimation as f32) as f64;
     let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
     let targets = vec![alam_robot::default_joint_pose(); a.envs];
-    let (mut hmin, mut hmax, mut hsum, mut n) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64, 0u64);
-    let (mut roll, mut pitch, mut drift, mut feet) = (0.0f32, 0.0f32, 0.0f32, 0u64);
-    let (mut falls, mut timeouts) = (0, 0);
+    let mut stats = MotionStats::new();
     for step in 0..steps {
         sim.step(&targets);
         let t = (step + 1) as f64 * policy_dt;
-        for (i, env) in sim.envs().enumerate() {
-            let s = sim.state(i);
-            match env.outcome {
-                Outcome::Fall => falls += 1,
-                Outcome::TimeOut => timeouts += 1,
-                _ => {}
+        for i in 0..a.envs {
+            match sim.env(i).outcome {
+                Outcome::Fall => stats.falls += 1,
+                Outcome::TimeOut => stats.timeouts += 1,
+                Outcome::Fault => continue,
+                Outcome::Running => {}
             }
-            if env.outcome == Outcome::Fault {
-                continue;
-            }
-            let h = s.base_position.z;
-            hmin = hmin.min(h);
-            hmax = hmax.max(h);
-            hsum += h as f64;
-            n += 1;
-            let (r, p) = s.roll_pitch();
-            roll = roll.max(r.abs());
-            pitch = pitch.max(p.abs());
-            feet += s.foot_contact.iter().filter(|&&c| c).count() as u64;
-            let (world, r) = sim.world_of(i);
-            drift = drift.max(world.max_joint_drift(r));
+            stats.add(&sim, i);
             if let Some(log) = &log
                 && i < logged
             {
@@ -146,24 +194,7 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
         }
         sim.reset_done();
     }
-    let summary = PlaySummary {
-        policy: format!("{:?}", a.policy).to_lowercase(),
-        envs: a.envs,
-        seconds: a.seconds,
-        trunk_height_min: hmin,
-        trunk_height_mean: (hsum / n.max(1) as f64) as f32,
-        trunk_height_max: hmax,
-        max_abs_roll: roll,
-        max_abs_pitch: pitch,
-        falls,
-        timeouts,
-        env_faults: sim.faults(),
-        mean_feet_in_contact: feet as f32 / n.max(1) as f32,
-        max_joint_drift_m: drift,
-        final_goal_distance_m: None,
-        min_goal_distance_m: None,
-        manipulation_leg_steps: None,
-    };
+    let summary = stats.summary(format!("{:?}", a.policy).to_lowercase(), &a, sim.faults());
     finish(&a, summary, log, steps as f64 * policy_dt)
 }
 
@@ -241,16 +272,14 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     let (mut obs, mut none) = (vec![0.0; n * env.obs_size()], Vec::new());
     let mut actions = vec![0.0; n * alam_task::MANIPULATION_ACTIONS];
     let mut transition = alam_ppo::Transition::new(n);
-    let (mut hmin, mut hmax, mut hsum, mut count) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64, 0u64);
-    let (mut roll, mut pitch, mut feet, mut drift) = (0.0f32, 0.0f32, 0u64, 0.0f32);
-    let (mut falls, mut timeouts) = (0u32, 0u32);
+    let mut stats = MotionStats::new();
     let mut closest = vec![f32::INFINITY; n];
     let mut last_distance = vec![0.0f32; n];
     let mut leg_steps = [0u64; 4];
     for step in 0..steps {
         env.observe(&mut obs, &mut none);
         alam_train::export::mean_actions(&manipulation, &obs, &mut actions);
-        // Distances are measured on the simulated foot before the step's reset.
+        // Measured after the step; an env whose episode ended has already restarted.
         env.step(&actions, &mut transition);
         let t = (step + 1) as f64 * policy_dt;
         for i in 0..n {
@@ -261,19 +290,9 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
             closest[i] = closest[i].min(d);
             last_distance[i] = d;
             if transition.done[i] {
-                if transition.timeout[i] { timeouts += 1 } else { falls += 1 }
+                if transition.timeout[i] { stats.timeouts += 1 } else { stats.falls += 1 }
             }
-            let h = s.base_position.z;
-            hmin = hmin.min(h);
-            hmax = hmax.max(h);
-            hsum += h as f64;
-            count += 1;
-            let (r, p) = s.roll_pitch();
-            roll = roll.max(r.abs());
-            pitch = pitch.max(p.abs());
-            feet += s.foot_contact.iter().filter(|&&c| c).count() as u64;
-            let (world, r) = env.task.sim().world_of(i);
-            drift = drift.max(world.max_joint_drift(r));
+            stats.add(env.task.sim(), i);
             if let Some(log) = &log
                 && i < logged
             {
@@ -284,22 +303,10 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     }
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     let summary = PlaySummary {
-        policy: format!("run {}", run.display()),
-        envs: n,
-        seconds: a.seconds,
-        trunk_height_min: hmin,
-        trunk_height_mean: (hsum / count.max(1) as f64) as f32,
-        trunk_height_max: hmax,
-        max_abs_roll: roll,
-        max_abs_pitch: pitch,
-        falls,
-        timeouts,
-        env_faults: env.task.sim().faults(),
-        mean_feet_in_contact: feet as f32 / count.max(1) as f32,
-        max_joint_drift_m: drift,
         final_goal_distance_m: Some(mean(&last_distance)),
         min_goal_distance_m: Some(mean(&closest)),
         manipulation_leg_steps: Some(leg_steps),
+        ..stats.summary(format!("run {}", run.display()), a, env.task.sim().faults())
     };
     finish(a, summary, log, steps as f64 * policy_dt)
 }
