@@ -148,6 +148,22 @@ impl MotionStats {
     }
 }
 
+/// The `--out` scene log with the robots of the first envs drawn, the body names and how
+/// many envs are drawn.
+fn open_scene(a: &PlayArgs, model: &RobotModel) -> anyhow::Result<(Option<McapLog>, Vec<String>, usize)> {
+    let logged = a.envs.min(MAX_LOGGED_ENVS);
+    let log = match &a.out {
+        Some(path) => {
+            let log = McapLog::create(path).with_context(|| format!("--out {}", path.display()))?;
+            log.log_env_origins(logged, 1.0, 0.0);
+            log.log_robot(model, logged, 0.0);
+            Some(log)
+        }
+        None => None,
+    };
+    Ok((log, alam_log::body_names(model), logged))
+}
+
 /// Envs drawn in the MCAP scene at most (the rest are simulated and summarised only).
 const MAX_LOGGED_ENVS: usize = 16;
 
@@ -161,16 +177,7 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     let model = Arc::new(model);
     let mut sim =
         BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let log = match &a.out {
-        Some(path) => Some(McapLog::create(path).with_context(|| format!("--out {}", path.display()))?),
-        None => None,
-    };
-    let names = alam_log::body_names(&model);
-    let logged = a.envs.min(MAX_LOGGED_ENVS);
-    if let Some(log) = &log {
-        log.log_env_origins(logged, 1.0, 0.0);
-        log.log_robot(&model, logged, 0.0);
-    }
+    let (log, names, logged) = open_scene(&a, &model)?;
     let policy_dt = (cfg.dt * cfg.decimation as f32) as f64;
     let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
     let targets = vec![alam_robot::default_joint_pose(); a.envs];
@@ -256,16 +263,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
         }
     }
     let mut env = alam_train::envs::ManipulationEnv::new(task, locomotion);
-    let log = match &a.out {
-        Some(path) => Some(McapLog::create(path).with_context(|| format!("--out {}", path.display()))?),
-        None => None,
-    };
-    let names = alam_log::body_names(&model);
-    let logged = a.envs.min(MAX_LOGGED_ENVS);
-    if let Some(log) = &log {
-        log.log_env_origins(logged, 1.0, 0.0);
-        log.log_robot(&model, logged, 0.0);
-    }
+    let (log, names, logged) = open_scene(a, &model)?;
     let policy_dt = task_cfg.policy_dt() as f64;
     let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
     let n = a.envs;

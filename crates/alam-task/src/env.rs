@@ -115,6 +115,13 @@ impl<const A: usize> History<A> {
     }
 }
 
+/// Writes each env's locomotion-joint mask (1 for the locomotion legs' joints), env-major.
+fn write_joint_masks<'a>(legs: impl Iterator<Item = &'a LegStates>, out: &mut [f32]) {
+    for (chunk, l) in out.chunks_mut(NUM_JOINTS).zip(legs) {
+        chunk.copy_from_slice(&crate::actions::joint_mask(l));
+    }
+}
+
 /// Velocity of the centroid of locomotion feet in the base frame (Table 1's v_cof).
 pub fn cof_velocity(s: &RobotState, legs: &LegStates) -> Vector3<f32> {
     let n = legs.iter().filter(|&&l| l).count().max(1) as f32;
@@ -355,9 +362,7 @@ impl LocomotionTask {
 
     /// Per-env action masks (1 for the locomotion legs' joints), env-major `num_envs × 12`.
     pub fn action_masks(&self, out: &mut [f32]) {
-        for (i, e) in self.envs.iter().enumerate() {
-            out[i * NUM_JOINTS..(i + 1) * NUM_JOINTS].copy_from_slice(&crate::actions::joint_mask(&e.legs));
-        }
+        write_joint_masks(self.envs.iter().map(|e| &e.legs), out);
     }
 
     /// Writes every env's observation (`num_envs × layout.size()`) and privileged observation.
@@ -591,9 +596,7 @@ impl ManipulationTask {
 
     /// The locomotion policy's action masks (1 for the locomotion legs' joints), `num_envs × 12`.
     pub fn locomotion_masks(&self, out: &mut [f32]) {
-        for (i, e) in self.envs.iter().enumerate() {
-            out[i * NUM_JOINTS..(i + 1) * NUM_JOINTS].copy_from_slice(&crate::actions::joint_mask(&e.legs));
-        }
+        write_joint_masks(self.envs.iter().map(|e| &e.legs), out);
     }
 
     /// Env `i`'s goal in the world frame (relative to its origin).
