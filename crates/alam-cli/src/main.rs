@@ -1,6 +1,7 @@
 //! `alam`: the command-line tool. Thin: parsing, files and printing; the work is in the libraries.
 
 mod bench;
+mod eval;
 mod export;
 mod play;
 mod train;
@@ -31,6 +32,8 @@ enum Command {
     },
     /// Train the locomotion policy, its adaptation module, then the manipulation & base-command policy.
     Train(train::TrainArgs),
+    /// Run the paper's experiments (§4) on a trained run, or compare several evals.
+    Eval(eval::EvalArgs),
     /// Export a run's policies (ONNX, safetensors) with the metadata a robot needs (policy.json).
     ExportWeights(export::ExportArgs),
     /// Roll out a policy and summarise what the robot did.
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Command::Bench { what } => bench::run(what, model),
         Command::Play(args) => play::run(args, model),
         Command::Train(args) => train::run(args, model),
+        Command::Eval(args) => eval::run(args, model, cli.urdf.as_ref()),
         Command::ExportWeights(args) => export::run(args),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });

@@ -501,6 +501,7 @@ pub struct ManipulationTask {
     q_init: [f32; NUM_JOINTS],
     targets: Vec<[f32; NUM_JOINTS]>,
     out: StepOutput,
+    zero_base_command: bool,
 }
 
 impl ManipulationTask {
@@ -550,6 +551,7 @@ impl ManipulationTask {
             targets: vec![default_joint_pose(); num_envs],
             out: StepOutput::new(num_envs, n_terms),
             cfg,
+            zero_base_command: false,
         };
         for i in 0..num_envs {
             let s = task.sim.state(i).clone();
@@ -578,6 +580,11 @@ impl ManipulationTask {
         &self.sim
     }
 
+    /// The task settings.
+    pub fn config(&self) -> &TaskConfig {
+        &self.cfg
+    }
+
     /// Sets env `i`'s goal (world frame, relative to its origin); eval protocols use this.
     pub fn set_goal(&mut self, i: usize, goal: Vector3<f32>) {
         let e = &mut self.envs[i];
@@ -587,6 +594,20 @@ impl ManipulationTask {
         e.selector.reset();
         let s = self.sim.state(i);
         update_leg(e, s, &self.kinematics);
+    }
+
+    /// Moves env `i`'s goal (world frame) without restarting the leg choice: a goal moving
+    /// continuously keeps the hysteresis of the leg selector.
+    pub fn move_goal(&mut self, i: usize, goal: Vector3<f32>) {
+        let e = &mut self.envs[i];
+        e.goal_world = goal;
+        e.fixed_goal = true;
+        update_leg(e, self.sim.state(i), &self.kinematics);
+    }
+
+    /// With `on`, every env's base command is zero whatever a_cmd asks (§4.2: standing).
+    pub fn set_zero_base_command(&mut self, on: bool) {
+        self.zero_base_command = on;
     }
 
     /// Leg states ℓ of env `i`.
@@ -646,8 +667,8 @@ impl ManipulationTask {
         let (n, d) = (self.envs.len(), self.loco_layout.size());
         assert_eq!(a_mc.len(), n * MANIPULATION_ACTIONS, "one 6-vector of actions per env");
         assert_eq!(loco_obs.len(), n * d, "locomotion observation buffer");
-        let Self { sim, envs, loco_layout, cfg, q_init, .. } = self;
-        let sim = &*sim;
+        let Self { sim, envs, loco_layout, cfg, q_init, zero_base_command, .. } = self;
+        let (sim, zero_base_command) = (&*sim, *zero_base_command);
         sim.pool().install(|| {
             envs.par_iter_mut()
                 .zip(a_mc.par_chunks(MANIPULATION_ACTIONS))
@@ -658,7 +679,7 @@ impl ManipulationTask {
                     let mut act = [0.0; MANIPULATION_ACTIONS];
                     act.copy_from_slice(a);
                     e.history.push_action(act);
-                    e.command = cfg.commands.command_from_action(&a[3..6]);
+                    e.command = if zero_base_command { [0.0; 3] } else { cfg.commands.command_from_action(&a[3..6]) };
                     let l = e.manipulation_leg;
                     let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
                     e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);

@@ -50,9 +50,10 @@ pub mod protocols {
             .collect()
     }
 
-    /// §4.4.1: goals 2 m ahead and 2 m behind, alternately, `touches` in all (the paper: 10).
-    pub fn shuttle(touches: usize, height: f32) -> Vec<Vector3<f32>> {
-        (0..touches).map(|i| Vector3::new(if i % 2 == 0 { 2.0 } else { -2.0 }, 0.0, height)).collect()
+    /// §4.4.1: goals `distance` ahead and behind, alternately, `touches` in all (the paper:
+    /// 10 touches, 2 m).
+    pub fn shuttle(touches: usize, distance: f32, height: f32) -> Vec<Vector3<f32>> {
+        (0..touches).map(|i| Vector3::new(if i % 2 == 0 { distance } else { -distance }, 0.0, height)).collect()
     }
 
     /// §4.4.2: goals at 1–5 m every 1 m and every 30°.
@@ -76,7 +77,8 @@ pub mod protocols {
                 let goals = (0..trials)
                     .map(|_| {
                         let a = rng.random_range(0.0..TAU);
-                        Vector3::new(d * a.cos(), d * a.sin(), rng.random_range(height[0]..height[1]))
+                        let z = if height[0] < height[1] { rng.random_range(height[0]..height[1]) } else { height[0] };
+                        Vector3::new(d * a.cos(), d * a.sin(), z)
                     })
                     .collect();
                 (d, goals)
@@ -85,11 +87,12 @@ pub mod protocols {
     }
 
     /// §4.2: a goal moving continuously inside the reachable region of a leg whose hip is at
-    /// `hip` (world), radius `reach`: a slow Lissajous path over the sphere's front half, at
-    /// 70 % of the reach, `t` seconds in.
-    pub fn stand_path(hip: Vector3<f32>, reach: f32, forward: f32, t: f32) -> Vector3<f32> {
+    /// `hip` (world), radius `reach`: a slow Lissajous path at 70 % of the reach over the
+    /// quarter sphere on the leg's own side (`forward` +1 front / −1 rear, `side` +1 left /
+    /// −1 right), `t` seconds in.
+    pub fn stand_path(hip: Vector3<f32>, reach: f32, forward: f32, side: f32, t: f32) -> Vector3<f32> {
         let r = 0.7 * reach;
-        let (az, el) = (0.9 * (0.5 * t).sin(), -0.3 + 0.5 * (0.37 * t).sin());
-        hip + Vector3::new(forward * r * el.cos() * az.cos(), r * el.cos() * az.sin(), r * el.sin())
+        let (az, el) = (0.45 * (1.0 + (0.5 * t).sin()), -0.3 + 0.5 * (0.37 * t).sin());
+        hip + Vector3::new(forward * r * el.cos() * az.cos(), side * r * el.cos() * az.sin(), r * el.sin())
     }
 }

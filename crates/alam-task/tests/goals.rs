@@ -32,7 +32,7 @@ fn the_tracking_protocol_has_2000_goals_in_its_box_and_is_reproducible() {
 
 #[test]
 fn shuttle_radial_and_far_protocols_match_the_paper() {
-    let s = protocols::shuttle(10, 0.25);
+    let s = protocols::shuttle(10, 2.0, 0.25);
     assert_eq!(s.len(), 10);
     assert_eq!((s[0].x, s[1].x, s[9].x), (2.0, -2.0, -2.0));
     let r = protocols::radial(0.25);
@@ -55,7 +55,8 @@ fn the_stand_path_stays_inside_the_reach_sphere() {
     let kin = LegKinematics::new(&RobotModel::go1(), 0);
     let hip = kin.hip_position() + Vector3::new(0.0, 0.0, 0.3);
     for k in 0..500 {
-        let g = protocols::stand_path(hip, kin.max_reach(), 1.0, k as f32 * 0.02);
+        let g = protocols::stand_path(hip, kin.max_reach(), 1.0, -1.0, k as f32 * 0.02);
         assert!((g - hip).norm() <= kin.max_reach() + 1e-5);
+        assert!(g.x >= hip.x - 1e-6 && g.y <= hip.y + 1e-6, "front-right quarter of the sphere");
     }
 }

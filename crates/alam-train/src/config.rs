@@ -145,20 +145,26 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
+/// Parses a TOML document into `T` (unknown keys rejected where `T` says so); errors name
+/// `origin`, the key path and the line.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {
+    let parse_error = |detail: String| ConfigError::Parse { origin: origin.to_string(), detail };
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        parse_error(format!("line {}: {}", e.span().map_or(1, |s| line_of(text, s.start)), e.message()))
+    })?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        let line = inner.span().map(|s| format!(" (line {})", line_of(text, s.start))).unwrap_or_default();
+        let key = if path == "." { String::new() } else { format!("{path}: ") };
+        parse_error(format!("{key}{}{line}", inner.message().trim()))
+    })
+}
+
 impl TrainConfig {
     /// Parses and validates a TOML config; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let parse_error = |detail: String| ConfigError::Parse { origin: origin.to_string(), detail };
-        let de = toml::Deserializer::parse(text).map_err(|e| {
-            parse_error(format!("line {}: {}", e.span().map_or(1, |s| line_of(text, s.start)), e.message()))
-        })?;
-        let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.inner();
-            let line = inner.span().map(|s| format!(" (line {})", line_of(text, s.start))).unwrap_or_default();
-            let key = if path == "." { String::new() } else { format!("{path}: ") };
-            parse_error(format!("{key}{}{line}", inner.message().trim()))
-        })?;
+        let cfg: Self = parse_toml(text, origin)?;
         cfg.validate().map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
         Ok(cfg)
     }

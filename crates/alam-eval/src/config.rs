@@ -1,0 +1,234 @@
+//! The eval config: every threshold, time-out, trial count and seed of the experiments of §4.
+//! `results.md` prints it, and `OUT/eval.toml` holds it so the printed command reproduces
+//! every number.
+
+use std::path::Path;
+
+use alam_train::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// Settings of all experiments.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Envs stepped together at most (trials beyond run in further batches).
+    pub batch_envs: usize,
+    /// Envs of the first batch drawn in each experiment's MCAP scene.
+    pub scene_envs: usize,
+    /// §4.2 standing with a moving manipulation leg.
+    pub stand: StandConfig,
+    /// §4.3 goal-tracking error.
+    pub tracking: TrackingConfig,
+    /// §4.4.1 shuttle run.
+    pub shuttle: ShuttleConfig,
+    /// §4.4.2 radial reach.
+    pub radial: RadialConfig,
+    /// §4.5 far goals.
+    pub far: FarConfig,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            batch_envs: 1000,
+            scene_envs: 8,
+            stand: StandConfig::default(),
+            tracking: TrackingConfig::default(),
+            shuttle: ShuttleConfig::default(),
+            radial: RadialConfig::default(),
+            far: FarConfig::default(),
+        }
+    }
+}
+
+/// §4.2: base command zero, the goal moving inside the manipulation leg's reach.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StandConfig {
+    /// Seed.
+    pub seed: u64,
+    /// Trials; trial k moves leg k mod 4 (FR, FL, RR, RL).
+    pub trials: usize,
+    /// Duration of a trial, s.
+    pub seconds: f32,
+    /// The base "stayed put" if its horizontal displacement never exceeded this, m.
+    pub stay_put_radius: f32,
+}
+
+impl Default for StandConfig {
+    fn default() -> Self {
+        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1 }
+    }
+}
+
+/// §4.3: random goals; the error is averaged over a window after a settling time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingConfig {
+    /// Seed of the goal draw.
+    pub seed: u64,
+    /// Goals, x and y in [−5, 5] m, z in [0.2, 0.5] m (paper: 2,000).
+    pub goals: usize,
+    /// The error window starts this long after the episode start, s (paper: 14).
+    pub settle_seconds: f32,
+    /// Length of the error window, s (paper: 1).
+    pub window_seconds: f32,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        Self { seed: 2, goals: 2000, settle_seconds: 14.0, window_seconds: 1.0 }
+    }
+}
+
+/// §4.4.1: goals ahead and behind, touched alternately.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShuttleConfig {
+    /// Seed.
+    pub seed: u64,
+    /// Trials (identical under nominal parameters unless the policy is stochastic).
+    pub trials: usize,
+    /// Touches in all (paper: 10).
+    pub touches: usize,
+    /// Distance of the goals ahead and behind, m (paper: 2).
+    pub distance: f32,
+    /// Goal height, m.
+    pub height: f32,
+    /// A touch: the manipulation foot within this distance of the goal, m.
+    pub touch_threshold: f32,
+    /// A trial ends unfinished after this long, s.
+    pub timeout_seconds: f32,
+}
+
+impl Default for ShuttleConfig {
+    fn default() -> Self {
+        Self {
+            seed: 3,
+            trials: 1,
+            touches: 10,
+            distance: 2.0,
+            height: 0.25,
+            touch_threshold: 0.05,
+            timeout_seconds: 120.0,
+        }
+    }
+}
+
+/// §4.4.2: goals at 1–5 m every 30°.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadialConfig {
+    /// Seed.
+    pub seed: u64,
+    /// Trials per goal.
+    pub trials: usize,
+    /// Goal height, m.
+    pub height: f32,
+    /// A touch: the manipulation foot within this distance of the goal, m.
+    pub touch_threshold: f32,
+    /// A goal counts as not reached after this long, s.
+    pub timeout_seconds: f32,
+}
+
+impl Default for RadialConfig {
+    fn default() -> Self {
+        Self { seed: 4, trials: 1, height: 0.25, touch_threshold: 0.05, timeout_seconds: 30.0 }
+    }
+}
+
+/// §4.5: goals at 0.5–10 m in 0.5 m steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FarConfig {
+    /// Seed of the goal draw.
+    pub seed: u64,
+    /// Trials per distance (paper: 100).
+    pub trials: usize,
+    /// Goal height range, m.
+    pub height: [f32; 2],
+    /// A success: the manipulation foot within this distance of the goal, m (paper: 0.05).
+    pub success_threshold: f32,
+    /// A trial fails after this long, s.
+    pub timeout_seconds: f32,
+}
+
+impl Default for FarConfig {
+    fn default() -> Self {
+        Self { seed: 5, trials: 100, height: [0.2, 0.5], success_threshold: 0.05, timeout_seconds: 40.0 }
+    }
+}
+
+impl EvalConfig {
+    /// Parses and checks a TOML eval config; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = alam_train::config::parse_toml(text, origin)?;
+        cfg.validate().map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
+        Ok(cfg)
+    }
+
+    /// Reads an eval config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the eval config serialises")
+    }
+
+    /// Sets the trial count of every experiment (`--episodes`): stand trials, tracking goals,
+    /// shuttle trials, radial trials per goal, far trials per distance.
+    pub fn set_episodes(&mut self, n: usize) {
+        self.stand.trials = n;
+        self.tracking.goals = n;
+        self.shuttle.trials = n;
+        self.radial.trials = n;
+        self.far.trials = n;
+    }
+
+    /// Sets every experiment's seed (`--seed`).
+    pub fn set_seed(&mut self, seed: u64) {
+        self.stand.seed = seed;
+        self.tracking.seed = seed;
+        self.shuttle.seed = seed;
+        self.radial.seed = seed;
+        self.far.seed = seed;
+    }
+
+    /// Checks ranges; the error names the key and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |k: &str, v: f32| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{k} must be a number > 0, got {v}")) }
+        };
+        let count = |k: &str, v: usize| if v >= 1 { Ok(()) } else { Err(format!("{k} must be ≥ 1, got {v}")) };
+        count("batch_envs", self.batch_envs)?;
+        count("stand.trials", self.stand.trials)?;
+        pos("stand.seconds", self.stand.seconds)?;
+        pos("stand.stay_put_radius", self.stand.stay_put_radius)?;
+        count("tracking.goals", self.tracking.goals)?;
+        pos("tracking.window_seconds", self.tracking.window_seconds)?;
+        if !(self.tracking.settle_seconds.is_finite() && self.tracking.settle_seconds >= 0.0) {
+            return Err(format!("tracking.settle_seconds must be ≥ 0, got {}", self.tracking.settle_seconds));
+        }
+        count("shuttle.trials", self.shuttle.trials)?;
+        count("shuttle.touches", self.shuttle.touches)?;
+        pos("shuttle.distance", self.shuttle.distance)?;
+        pos("shuttle.height", self.shuttle.height)?;
+        pos("shuttle.touch_threshold", self.shuttle.touch_threshold)?;
+        pos("shuttle.timeout_seconds", self.shuttle.timeout_seconds)?;
+        count("radial.trials", self.radial.trials)?;
+        pos("radial.height", self.radial.height)?;
+        pos("radial.touch_threshold", self.radial.touch_threshold)?;
+        pos("radial.timeout_seconds", self.radial.timeout_seconds)?;
+        count("far.trials", self.far.trials)?;
+        let [lo, hi] = self.far.height;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
+            return Err(format!("far.height must be [lo, hi] with 0 < lo ≤ hi, got [{lo}, {hi}]"));
+        }
+        pos("far.success_threshold", self.far.success_threshold)?;
+        pos("far.timeout_seconds", self.far.timeout_seconds)
+    }
+}

@@ -1,0 +1,146 @@
+//! The paper's experiments (§4) on a trained run, with the domain parameters at nominal values
+//! (§3.1.1, §4.1): standing with a moving leg (§4.2), goal-tracking error (§4.3), the shuttle
+//! run (§4.4.1), radial reach (§4.4.2) and far goals (§4.5). Each writes its part of
+//! `results.json` and `results.md`, PNG figures and an MCAP of its trajectories; every touch
+//! and error is measured on the simulated foot.
+
+pub mod config;
+pub mod far;
+pub mod figures;
+pub mod harness;
+pub mod radial;
+pub mod report;
+pub mod shuttle;
+pub mod stand;
+pub mod touch;
+pub mod tracking;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use config::EvalConfig;
+pub use harness::{EvalSetup, HoldStill, Policy, TrainedPolicy};
+
+/// Errors of an eval.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The run, its config or the envs could not be set up.
+    #[error("{0}")]
+    Setup(String),
+    /// A file could not be written.
+    #[error("{0}: {1}")]
+    Write(PathBuf, String),
+    /// A results file could not be read.
+    #[error("{0}: {1}")]
+    Read(PathBuf, String),
+}
+
+/// One experiment of §4.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Experiment {
+    /// §4.2 standing with a moving manipulation leg.
+    Stand,
+    /// §4.3 goal-tracking error.
+    Tracking,
+    /// §4.4.1 shuttle run.
+    Shuttle,
+    /// §4.4.2 radial reach.
+    Radial,
+    /// §4.5 far goals.
+    Far,
+}
+
+impl Experiment {
+    /// Every experiment, in the paper's order.
+    pub const ALL: [Experiment; 5] =
+        [Experiment::Stand, Experiment::Tracking, Experiment::Shuttle, Experiment::Radial, Experiment::Far];
+
+    /// Its name on the command line and in file names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Experiment::Stand => "stand",
+            Experiment::Tracking => "tracking",
+            Experiment::Shuttle => "shuttle",
+            Experiment::Radial => "radial",
+            Experiment::Far => "far",
+        }
+    }
+}
+
+/// Everything an eval measured (`results.json`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Results {
+    /// The alam version that measured it.
+    pub alam_version: String,
+    /// The command that reproduces it.
+    pub command: String,
+    /// The policy evaluated.
+    pub policy: String,
+    /// The settings.
+    pub config: EvalConfig,
+    /// §4.2.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub stand: Option<stand::StandResult>,
+    /// §4.3.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub tracking: Option<tracking::TrackingResult>,
+    /// §4.4.1.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub shuttle: Option<shuttle::ShuttleResult>,
+    /// §4.4.2.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub radial: Option<radial::RadialResult>,
+    /// §4.5.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub far: Option<far::FarResult>,
+}
+
+/// The mean of `v` (None if empty).
+pub fn mean(v: &[f32]) -> Option<f32> {
+    (!v.is_empty()).then(|| (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32)
+}
+
+/// Runs `experiments` with `policy` on `setup`'s envs, writing each experiment's MCAP
+/// (`OUT/<experiment>.mcap`) into `out` when `cfg.scene_envs > 0`; `started` is told each
+/// experiment as it begins.
+pub fn evaluate(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    cfg: &EvalConfig,
+    experiments: &[Experiment],
+    out: &Path,
+    started: &mut dyn FnMut(Experiment),
+) -> Result<Results, EvalError> {
+    let mut results = Results {
+        alam_version: env!("CARGO_PKG_VERSION").to_string(),
+        policy: policy.name(),
+        config: cfg.clone(),
+        ..Results::default()
+    };
+    let batch = cfg.batch_envs;
+    for &e in experiments {
+        started(e);
+        let mut scene = if cfg.scene_envs > 0 {
+            Some(harness::Scene::create(&out.join(format!("{}.mcap", e.name())), setup.model(), cfg.scene_envs)?)
+        } else {
+            None
+        };
+        let s = scene.as_mut();
+        match e {
+            Experiment::Stand => results.stand = Some(stand::run(setup, policy, &cfg.stand, batch, s)?),
+            Experiment::Tracking => {
+                let goals = alam_task::goals::protocols::tracking(cfg.tracking.goals, cfg.tracking.seed);
+                results.tracking = Some(tracking::run(setup, policy, &cfg.tracking, &goals, batch, s)?);
+            }
+            Experiment::Shuttle => results.shuttle = Some(shuttle::run(setup, policy, &cfg.shuttle, batch, s)?),
+            Experiment::Radial => results.radial = Some(radial::run(setup, policy, &cfg.radial, batch, s)?),
+            Experiment::Far => results.far = Some(far::run(setup, policy, &cfg.far, batch, s)?),
+        }
+        if let Some(scene) = scene {
+            scene.finish()?;
+        }
+    }
+    Ok(results)
+}
