@@ -125,6 +125,31 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     {
         assert!(out_dir.join("export").join(f).is_file(), "{f}");
     }
+    // ... and evaluates: every experiment in short form, its files, its MCAPs, --compare.
+    let out = alam(&["eval", "--run", run, "--config", &repo("configs/eval_smoke.toml")]);
+    ok(&out);
+    let eval_dir = out_dir.join("eval");
+    for f in ["results.json", "results.md", "eval.toml", "stand_com.png", "tracking_goals.png", "radial_time.png"] {
+        assert!(eval_dir.join(f).is_file(), "{f}");
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(eval_dir.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["tracking"]["trials"].as_array().unwrap().len(), 8);
+    let command = results["command"].as_str().unwrap();
+    assert!(command.contains("--config") && command.contains("eval.toml"), "{command}");
+    let (counts, json) = read_mcap(&eval_dir.join("stand.mcap"));
+    assert_eq!(json["/eval/stand"].len(), 2, "one record per trial");
+    assert!(counts["/tf"].2 > 2 * 100, "{counts:?}");
+    let out = alam(&["eval", "--compare", run, eval_dir.to_str().unwrap()]);
+    ok(&out);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| tracking: mean error, cm |"), "{table}");
+    let bad_cfg = write(&out_dir, "bad_eval.toml", "[radial]\ntimeout = 3\n");
+    assert_clean_error(&alam(&["eval", "--run", run, "--config", &bad_cfg]), "radial");
+    assert_clean_error(&alam(&["eval", "--run", run, "--episodes", "0"]), "--episodes");
+    assert_clean_error(&alam(&["eval", "--run", "/nonexistent/run"]), "not a run folder");
+    assert_clean_error(&alam(&["eval", "--compare", "/nonexistent/eval"]), "results.json");
+
     let bad = alam(&["play", "--run", run, "--goal", "1,2"]);
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && stderr.starts_with("error:") && stderr.contains("--goal"), "{stderr}");

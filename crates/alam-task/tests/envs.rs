@@ -197,6 +197,28 @@ fn the_manipulation_task_selects_the_nearest_leg_and_observes_the_projected_goal
 }
 
 #[test]
+fn a_forced_zero_base_command_overrides_a_cmd_and_a_moved_goal_keeps_its_leg() {
+    let mut task = ManipulationTask::new(model(), quiet_config(), 1, 4, Some(1)).unwrap();
+    let loco = ObsLayout::locomotion();
+    let mut loco_obs = vec![0.0; loco.size()];
+    let a_mc = [0.0, 0.0, 0.0, 1.0, -1.0, 0.5];
+    task.command(&a_mc, &mut loco_obs);
+    assert!(block(&loco, &loco_obs, "base_command").iter().all(|&c| c != 0.0), "a_cmd reaches the command");
+    task.set_zero_base_command(true);
+    task.command(&a_mc, &mut loco_obs);
+    assert_eq!(block(&loco, &loco_obs, "base_command"), &[0.0; 3]);
+    // A goal moving by less than the hysteresis past the hips' midline keeps the FR leg;
+    // set_goal chooses afresh and takes the nearer FL leg.
+    task.set_goal(0, Vector3::new(0.4, -0.01, 0.1));
+    assert_eq!(task.manipulation_leg(0), 0);
+    task.move_goal(0, Vector3::new(0.4, 0.01, 0.1));
+    assert_eq!(task.manipulation_leg(0), 0, "hysteresis holds the leg");
+    assert_eq!(task.goal_world(0), Vector3::new(0.4, 0.01, 0.1));
+    task.set_goal(0, Vector3::new(0.4, 0.01, 0.1));
+    assert_eq!(task.manipulation_leg(0), 1);
+}
+
+#[test]
 fn config_selects_baselines_with_one_line_and_rejects_unknown_keys() {
     let cfg: TaskConfig = toml::from_str("balance = \"vhip\"\nleg_selection = { fixed = \"RL\" }").unwrap();
     assert_eq!(cfg.balance, Balance::Vhip);

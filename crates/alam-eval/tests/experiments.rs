@@ -1,0 +1,153 @@
+//! The experiments measured against a reference policy whose answers are known in advance
+//! (it holds every foot still), and the files an eval writes.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use alam_eval::config::TrackingConfig;
+use alam_eval::figures::FIGURE_SIZE;
+use alam_eval::{EvalConfig, EvalSetup, Experiment, HoldStill, report, stand, touch, tracking};
+use alam_robot::RobotModel;
+use alam_sim::SimConfig;
+use alam_task::TaskConfig;
+use nalgebra::Vector3;
+
+fn setup() -> EvalSetup {
+    let task = TaskConfig { sim: SimConfig { robots_per_world: 4, ..SimConfig::default() }, ..TaskConfig::default() };
+    EvalSetup::nominal(Arc::new(RobotModel::go1()), task, Some(1))
+}
+
+/// The FR foot where every env starts (nominal reset: the default pose, facing +x).
+fn fr_foot(s: &EvalSetup) -> Vector3<f32> {
+    s.task(1, 0, 1.0).unwrap().sim().state(0).foot_pos_world[0]
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("alam-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn the_tracking_error_of_a_still_foot_is_its_known_distance_to_the_goal() {
+    let s = setup();
+    let foot = fr_foot(&s);
+    let offsets = [Vector3::new(0.0, -0.25, 0.1), Vector3::new(0.15, -0.1, 0.2), Vector3::new(0.3, -0.2, 0.05)];
+    let goals: Vec<Vector3<f32>> = offsets.iter().map(|d| foot + d).collect();
+    let cfg = TrackingConfig { seed: 0, goals: 3, settle_seconds: 1.0, window_seconds: 0.5 };
+    // Batches of two: the third goal runs in a second batch.
+    let r = tracking::run(&s, &HoldStill, &cfg, &goals, 2, None).unwrap();
+    assert_eq!(r.falls, 0);
+    for (t, d) in r.trials.iter().zip(&offsets) {
+        assert_eq!(t.leg, "FR", "the goal is nearest the FR hip");
+        let e = t.error_m.expect("no fall");
+        assert!((e - d.norm()).abs() < 0.004, "error {e} m, the goal is {} m from the foot", d.norm());
+    }
+    let expected = offsets.iter().map(|d| d.norm()).sum::<f32>() / 3.0;
+    assert!((r.mean_error_m.unwrap() - expected).abs() < 0.004);
+    assert_eq!(r.by_height.iter().map(|b| b.goals).sum::<usize>(), 3);
+}
+
+#[test]
+fn a_goal_at_the_foot_is_touched_at_once_and_a_far_one_never() {
+    let s = setup();
+    let foot = fr_foot(&s);
+    let (near, far) = (foot + Vector3::new(0.0, 0.0, 0.02), foot + Vector3::new(0.3, -0.4, 0.0));
+    let sequences = vec![vec![near], vec![far], vec![near, far]];
+    let trials = touch::run(&s, &HoldStill, &sequences, 0.05, 1.0, 0, 8, &|k| k == 2, None, "test").unwrap();
+    let dt = s.policy_dt();
+    assert!(trials[0].completed() && !trials[0].fell);
+    assert_eq!(trials[0].touches.len(), 1);
+    assert!((trials[0].touches[0].seconds - dt).abs() < 1e-6, "touched on the first step");
+    assert_eq!(trials[0].touches[0].leg, "FR");
+    assert!(!trials[1].completed() && trials[1].touches.is_empty());
+    let closest = trials[1].closest_untouched_m.unwrap();
+    assert!((closest - 0.5).abs() < 0.004, "closest {closest} m, the goal is 0.5 m from the foot");
+    assert_eq!(trials[2].touches.len(), 1, "the first goal of the sequence only");
+    assert!(trials[2].completion_seconds().is_none());
+    assert!(!trials[2].path.is_empty() && trials[0].path.is_empty(), "paths only where asked");
+}
+
+#[test]
+fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
+    let s = setup();
+    let run = |radius| {
+        let cfg = alam_eval::config::StandConfig { seed: 0, trials: 4, seconds: 2.0, stay_put_radius: radius };
+        stand::run(&s, &HoldStill, &cfg, 4, None).unwrap()
+    };
+    let r = run(0.15);
+    assert_eq!(r.falls, 0);
+    let legs: Vec<&str> = r.trials.iter().map(|t| t.leg.as_str()).collect();
+    assert_eq!(legs, ["FR", "FL", "RR", "RL"]);
+    // Standing on its default pose (no policy), the trunk sways on the PD-sprung legs
+    // (measured: ~8.6 cm fore–aft in the first 2 s) while the feet stay put.
+    let moved: Vec<f32> = r.trials.iter().map(|t| t.base_max_displacement_m).collect();
+    assert!(moved.iter().all(|&m| m > 0.01 && m < 0.15), "base moved {moved:?} m");
+    assert_eq!(r.stayed_put, 4);
+    assert_eq!(run(0.005).stayed_put, 0, "the same motion is not 'put' within 5 mm");
+    assert!(r.com_max_distance_m < 0.15 && r.com_mean_distance_m <= r.com_max_distance_m);
+    for t in &r.trials {
+        assert_eq!(t.com_path.len(), s.steps(2.0));
+        let max = t.com_path.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f32::max);
+        assert_eq!(max, t.com_max_distance_m);
+        // The goal moves on 70 % of the reach sphere around the hip while the foot stands.
+        assert!(t.mean_goal_distance_m > 0.05 && t.mean_goal_distance_m < 0.6, "{}", t.mean_goal_distance_m);
+    }
+}
+
+fn check_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}: PNG signature", path.display());
+    let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    let mut reader = decoder.read_info().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!((info.width, info.height), FIGURE_SIZE, "{}", path.display());
+    assert!(buf.iter().any(|&b| b != 255), "{}: not blank", path.display());
+}
+
+#[test]
+fn an_eval_writes_results_figures_and_trajectories_that_read_back() {
+    let s = setup();
+    let cfg = EvalConfig::from_toml(include_str!("../../../configs/eval_smoke.toml"), "eval_smoke.toml").unwrap();
+    let out = temp_dir("report");
+    let mut started = Vec::new();
+    let mut results =
+        alam_eval::evaluate(&s, &HoldStill, &cfg, &Experiment::ALL, &out, &mut |e| started.push(e)).unwrap();
+    assert_eq!(started, Experiment::ALL);
+    results.command = "alam eval --run R --config C".into();
+    let files = report::write_report(&results, &out).unwrap();
+    let pngs: Vec<&PathBuf> = files.iter().filter(|f| f.extension().is_some_and(|e| e == "png")).collect();
+    assert_eq!(pngs.len(), 8, "{files:?}");
+    for p in pngs {
+        check_png(p);
+    }
+    for e in Experiment::ALL {
+        let mcap = out.join(format!("{}.mcap", e.name()));
+        assert!(std::fs::metadata(&mcap).unwrap().len() > 1000, "{}", mcap.display());
+    }
+    let back = report::read_results(&out).unwrap();
+    assert_eq!(back.tracking.as_ref().unwrap().trials.len(), cfg.tracking.goals);
+    assert_eq!(back.radial.as_ref().unwrap().trials.len(), 60 * cfg.radial.trials);
+    assert_eq!(back.far.as_ref().unwrap().rows.len(), 20);
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("alam eval --run R --config C"), "the command is printed");
+    assert!(md.contains("timeout_seconds"), "the settings are printed");
+    let again = EvalConfig::load(&out.join(report::CONFIG_FILE)).unwrap();
+    assert_eq!(again, cfg, "eval.toml reproduces the settings");
+    let table = report::compare(&[out.clone(), out.clone()]).unwrap();
+    assert!(table.lines().any(|l| l.starts_with("| tracking: mean error, cm |")), "{table}");
+    assert_eq!(table.lines().next().unwrap().matches('|').count(), 5, "metric, two evals, paper");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_eval_settings_name_the_key() {
+    let e = EvalConfig::from_toml("[tracking]\ngoalz = 3\n", "x.toml").unwrap_err().to_string();
+    assert!(e.contains("x.toml") && e.contains("tracking") && e.contains("goalz"), "{e}");
+    let e = EvalConfig::from_toml("[far]\nsuccess_threshold = -1.0\n", "x.toml").unwrap_err().to_string();
+    assert!(e.contains("far.success_threshold") && e.contains("> 0"), "{e}");
+    let e = EvalConfig::from_toml("[stand]\ntrials = 0\n", "x.toml").unwrap_err().to_string();
+    assert!(e.contains("stand.trials"), "{e}");
+}
