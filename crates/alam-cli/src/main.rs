@@ -7,6 +7,11 @@ mod play;
 mod train;
 
 use std::path::PathBuf;
+
+/// Large tensor buffers of the PPO update are freed and reallocated every mini-batch; mimalloc
+/// reuses them where glibc returns them to the kernel (`alam bench learner` measures it).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::process::ExitCode;
 
 use anyhow::Context as _;

@@ -140,6 +140,24 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     let (counts, json) = read_mcap(&eval_dir.join("stand.mcap"));
     assert_eq!(json["/eval/stand"].len(), 2, "one record per trial");
     assert!(counts["/tf"].2 > 2 * 100, "{counts:?}");
+    // The same numbers on one thread.
+    let one = out_dir.join("eval1");
+    let out = alam(&[
+        "eval",
+        "--run",
+        run,
+        "--config",
+        &repo("configs/eval_smoke.toml"),
+        "--threads",
+        "1",
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let mut again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("results.json")).unwrap()).unwrap();
+    again["command"] = results["command"].clone();
+    assert!(again == results, "eval results depend on the thread count");
     let out = alam(&["eval", "--compare", run, eval_dir.to_str().unwrap()]);
     ok(&out);
     let table = String::from_utf8_lossy(&out.stdout);

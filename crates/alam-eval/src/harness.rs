@@ -242,10 +242,10 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// Creates `path` drawing up to `envs` envs.
-    pub fn create(path: &Path, model: &RobotModel, envs: usize) -> Result<Self, EvalError> {
+    /// Creates `path` drawing up to `envs` envs, their origins `spacing` m apart.
+    pub fn create(path: &Path, model: &RobotModel, envs: usize, spacing: f32) -> Result<Self, EvalError> {
         let log = McapLog::create(path).map_err(|e| EvalError::Write(path.to_path_buf(), e.to_string()))?;
-        log.log_env_origins(envs, 1.5, 0.0);
+        log.log_env_origins(envs, spacing, 0.0);
         log.log_robot(model, envs, 0.0);
         Ok(Self { log, names: alam_log::body_names(model), envs, path: path.to_path_buf() })
     }

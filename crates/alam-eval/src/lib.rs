@@ -57,6 +57,17 @@ impl Experiment {
     pub const ALL: [Experiment; 5] =
         [Experiment::Stand, Experiment::Tracking, Experiment::Shuttle, Experiment::Radial, Experiment::Far];
 
+    /// Distance between the drawn envs' origins in its MCAP scene, m: twice its farthest goal
+    /// and a margin, so robots never overlap.
+    fn scene_spacing(self) -> f32 {
+        match self {
+            Experiment::Stand => 1.5,
+            Experiment::Tracking | Experiment::Radial => 12.0,
+            Experiment::Shuttle => 6.0,
+            Experiment::Far => 22.0,
+        }
+    }
+
     /// Its name on the command line and in file names.
     pub fn name(self) -> &'static str {
         match self {
@@ -123,7 +134,8 @@ pub fn evaluate(
     for &e in experiments {
         started(e);
         let mut scene = if cfg.scene_envs > 0 {
-            Some(harness::Scene::create(&out.join(format!("{}.mcap", e.name())), setup.model(), cfg.scene_envs)?)
+            let path = out.join(format!("{}.mcap", e.name()));
+            Some(harness::Scene::create(&path, setup.model(), cfg.scene_envs, e.scene_spacing())?)
         } else {
             None
         };
