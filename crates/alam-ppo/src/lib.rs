@@ -4,6 +4,7 @@ pub mod adaptation;
 pub mod bench;
 pub mod checkpoint;
 pub mod env;
+pub mod fused;
 pub mod modules;
 pub mod normalizer;
 pub mod onnx;

@@ -17,13 +17,11 @@ pub(crate) fn linear(input: usize, output: usize, rng: &mut LearnerRng, device: 
     Linear { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)) }
 }
 
-/// ELU (α = 1) as x − m + exp(m) − 1 with m = min(x, 0): the same function as burn's `elu`,
-/// whose backward pass evaluates exp(x) on positive inputs too, overflows past x ≈ 88 and
-/// turns the gradient into NaN (inf × 0); here exp never sees a positive argument, and the
-/// gradient is 1 − m' + exp(m)·m' (1 at x ≥ 0, eˣ below).
+/// ELU (α = 1), fused into one pass each way on the CPU backend ([`crate::fused`]). burn's own
+/// `elu` is not used: its backward evaluates exp(x) on positive inputs too, overflows past
+/// x ≈ 88 and turns the gradient into NaN (inf × 0).
 pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    let m = x.clone().clamp_max(0.0);
-    x - m.clone() + m.exp().sub_scalar(1.0)
+    crate::fused::elu(x)
 }
 
 /// A multilayer perceptron with ELU between layers and a linear output.

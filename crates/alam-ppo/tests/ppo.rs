@@ -153,3 +153,35 @@ fn elu_matches_burn_and_keeps_its_gradient_finite_for_large_inputs() {
         assert!(gi.is_finite() && (gi - want).abs() <= 1e-6, "d elu/dx at {xi}: {gi}, want {want}");
     }
 }
+
+#[test]
+fn the_fused_elu_equals_burns_composed_ops_in_value_and_gradient() {
+    use alam_ppo::fused::{elu, elu_composed};
+    let device = device();
+    let (rows, cols) = (300, 77);
+    let mut rng = alam_ppo::rng::LearnerRng::new(3);
+    let xs: Vec<f32> = (0..rows * cols).map(|_| 3.0 * rng.normal()).collect();
+    let ws: Vec<f32> = (0..rows * cols).map(|_| rng.normal()).collect();
+    let data = |v: &Vec<f32>, shape: [usize; 2]| burn::tensor::TensorData::new(v.clone(), shape);
+    // A transposed (non-contiguous) input, as a backward pass produces them.
+    let x = Tensor::<2>::from_data(data(&xs, [cols, rows]), &device).require_grad();
+    let w = Tensor::<2>::from_data(data(&ws, [rows, cols]), &device);
+    let run = |f: fn(Tensor<2>) -> Tensor<2>| {
+        let y = f(x.clone().transpose());
+        let grads = (y.clone() * w.clone()).sum().backward();
+        let g = x.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        (y.inner().into_data().try_to_vec::<f32>().unwrap(), g)
+    };
+    let ((y1, g1), (y2, g2)) = (run(elu), run(elu_composed));
+    for k in 0..y1.len() {
+        assert!((y1[k] - y2[k]).abs() <= 1e-6 * y2[k].abs().max(1.0), "value {k}: {} vs {}", y1[k], y2[k]);
+        assert!((g1[k] - g2[k]).abs() <= 1e-6 * g2[k].abs().max(1.0), "gradient {k}: {} vs {}", g1[k], g2[k]);
+    }
+    // Without autodiff (inference) the kernel runs on the plain backend.
+    let plain = elu(Tensor::<2>::from_data(data(&xs, [rows, cols]), &Device::flex()));
+    let plain = plain.into_data().try_to_vec::<f32>().unwrap();
+    let reference = elu_composed(Tensor::<2>::from_data(data(&xs, [rows, cols]), &Device::flex()));
+    for (a, b) in plain.iter().zip(reference.into_data().try_to_vec::<f32>().unwrap()) {
+        assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0));
+    }
+}

@@ -1,0 +1,148 @@
+//! Fused ELU for the CPU backend (a burn backend extension): one vectorised, multi-threaded
+//! pass forward and one backward, where burn's primitive ops take five element-wise passes
+//! each way (the clamp, its mask, a scalar `exp` that the backward evaluates again, two
+//! subtractions). The backward reads the saved output: dELU/dx = 1 for y > 0, y + 1 below.
+//! [`crate::modules::elu`] is the only caller; tests hold it to [`elu_composed`] for equal
+//! values and gradients.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
+use burn::tensor::{DType, Tensor, TensorData};
+use burn_flex::FlexTensor;
+use rayon::prelude::*;
+
+/// The extension: ELU (α = 1) and its backward from the output.
+#[backend_extension(Flex, Autodiff)]
+pub trait FusedElu: Backend {
+    /// ELU(x) = x for x > 0, eˣ − 1 otherwise.
+    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The gradient of ELU at the input whose output was `y`, times `grad`.
+    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// ELU through the fused kernel (the CPU backend, with or without autodiff).
+pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as FusedElu>::fused_elu(x.into_dispatch()))
+}
+
+/// ELU composed of burn's primitive ops, as x − m + exp(m) − 1 with m = min(x, 0) (so `exp`
+/// never sees a positive argument): the reference the fused kernel is tested against.
+pub fn elu_composed<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    let m = x.clone().clamp_max(0.0);
+    x - m.clone() + m.exp().sub_scalar(1.0)
+}
+
+/// Elements per parallel task.
+const CHUNK: usize = 1 << 14;
+
+/// eˣ for x ≤ 0 (clamped at −87, where it is below f32's normal range): 2ᵏ·eʳ with a
+/// degree-6 polynomial on |r| ≤ ln2/2; relative error < 2e-7; branch-free so loops over it
+/// vectorise.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding and subtracting 1.5·2²³ rounds to the nearest integer without a rounding instruction.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.max(-87.0);
+    let k = (x * LOG2E + ROUND) - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0 + r * (0.5 + r * (1.666_666_7e-1 + r * (4.166_579_6e-2 + r * (8.333_452e-3 + r * 1.393_718_9e-3)))));
+    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
+}
+
+fn contiguous_f32(t: &FlexTensor) -> (FlexTensor, burn::tensor::Shape) {
+    assert_eq!(t.dtype(), DType::F32, "the fused ELU runs on f32 tensors");
+    let t = t.to_contiguous();
+    let shape = t.layout().shape().clone();
+    (t, shape)
+}
+
+/// Applies `f` to each element of `a` (and `b`, same shape) into a new tensor.
+fn map2(a: &FlexTensor, b: Option<&FlexTensor>, f: impl Fn(f32, f32) -> f32 + Sync) -> FlexTensor {
+    let (a, shape) = contiguous_f32(a);
+    let b = b.map(|b| contiguous_f32(b).0);
+    let xa = a.as_slice::<f32>().expect("contiguous f32");
+    let xb = b.as_ref().map(|b| b.as_slice::<f32>().expect("contiguous f32"));
+    let mut out = vec![0.0f32; xa.len()];
+    match xb {
+        Some(xb) => {
+            assert_eq!(xa.len(), xb.len(), "the fused ELU backward needs equal shapes");
+            out.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).zip(xb.par_chunks(CHUNK)).for_each(|((o, a), b)| {
+                for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                    *o = f(a, b);
+                }
+            })
+        }
+        None => out.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).for_each(|(o, a)| {
+            for (o, &a) in o.iter_mut().zip(a) {
+                *o = f(a, 0.0);
+            }
+        }),
+    }
+    FlexTensor::from_data(TensorData::new(out, shape))
+}
+
+impl FusedElu for Flex {
+    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        map2(&x, None, |x, _| if x > 0.0 { x } else { exp_nonpositive(x) - 1.0 })
+    }
+
+    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
+        map2(&grad, Some(&y), |g, y| if y > 0.0 { g } else { g * (y + 1.0) })
+    }
+}
+
+#[derive(Debug)]
+struct EluBackward;
+
+impl<B: Backend + FusedElu> Backward<B, 1> for EluBackward {
+    /// The forward output y.
+    type State = FloatTensor<B>;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let y = ops.state;
+        unary::<B, _>(ops.parents, ops.node, grads, |grad| B::fused_elu_backward(grad, y));
+    }
+}
+
+impl<B: Backend + FusedElu, C: CheckpointStrategy> FusedElu for Autodiff<B, C> {
+    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match EluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let y = B::fused_elu(x.into_primitive());
+                prep.finish(y.clone(), y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_elu(x.into_primitive())),
+        }
+    }
+
+    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
+        // Used inside backward passes only, which are not differentiated again.
+        Self::from_inner(B::fused_elu_backward(Self::inner(grad), Self::inner(y)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_polynomial_exp_matches_libm() {
+        let mut worst = 0.0f32;
+        for k in 0..=200_000 {
+            let x = -87.0 * k as f32 / 200_000.0;
+            let (a, b) = (exp_nonpositive(x), x.exp());
+            worst = worst.max((a - b).abs() / b.max(f32::MIN_POSITIVE));
+        }
+        assert!(worst < 4e-7, "worst relative error {worst}");
+        let tiny = exp_nonpositive(-1000.0);
+        assert!(tiny.is_finite() && (0.0..1e-37).contains(&tiny), "{tiny}");
+    }
+}
