@@ -70,22 +70,27 @@ fn map2(a: &FlexTensor, b: Option<&FlexTensor>, f: impl Fn(f32, f32) -> f32 + Sy
     let b = b.map(|b| contiguous_f32(b).0);
     let xa = a.as_slice::<f32>().expect("contiguous f32");
     let xb = b.as_ref().map(|b| b.as_slice::<f32>().expect("contiguous f32"));
-    let mut out = vec![0.0f32; xa.len()];
+    // Written once below, so the buffer is not zeroed first (a fresh 50 MB buffer per layer and
+    // mini-batch at the paper's sizes).
+    let mut out: Vec<f32> = Vec::with_capacity(xa.len());
+    let dst = &mut out.spare_capacity_mut()[..xa.len()];
     match xb {
         Some(xb) => {
             assert_eq!(xa.len(), xb.len(), "the fused ELU backward needs equal shapes");
-            out.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).zip(xb.par_chunks(CHUNK)).for_each(|((o, a), b)| {
+            dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).zip(xb.par_chunks(CHUNK)).for_each(|((o, a), b)| {
                 for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                    *o = f(a, b);
+                    o.write(f(a, b));
                 }
             })
         }
-        None => out.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).for_each(|(o, a)| {
+        None => dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).for_each(|(o, a)| {
             for (o, &a) in o.iter_mut().zip(a) {
-                *o = f(a, 0.0);
+                o.write(f(a, 0.0));
             }
         }),
     }
+    // SAFETY: the loops above wrote every one of the first `xa.len()` elements.
+    unsafe { out.set_len(xa.len()) };
     FlexTensor::from_data(TensorData::new(out, shape))
 }
 
