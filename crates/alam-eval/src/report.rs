@@ -109,7 +109,7 @@ pub fn markdown(r: &Results) -> String {
                 cm(Some(t.base_max_displacement_m)),
                 t.stayed_put,
                 t.fell,
-                cm(Some(t.mean_goal_distance_m))
+                cm(t.mean_goal_distance_m)
             );
         }
     }

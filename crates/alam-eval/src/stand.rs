@@ -17,7 +17,8 @@ pub struct StandTrial {
     pub leg: String,
     /// The robot fell (the trial stopped there).
     pub fell: bool,
-    /// The CoM's horizontal path, relative to its start, one point per policy step, m.
+    /// The CoM's horizontal path relative to where it stood at the start, one point per policy
+    /// step, m.
     pub com_path: Vec<[f32; 2]>,
     /// Mean horizontal distance of the CoM from its start, m.
     pub com_mean_distance_m: f32,
@@ -27,8 +28,8 @@ pub struct StandTrial {
     pub base_max_displacement_m: f32,
     /// The base stayed within `stay_put_radius` and the robot did not fall.
     pub stayed_put: bool,
-    /// Mean distance from the manipulation foot to the moving goal, m.
-    pub mean_goal_distance_m: f32,
+    /// Mean distance from the manipulation foot to the moving goal, m (None: fell at once).
+    pub mean_goal_distance_m: Option<f32>,
 }
 
 /// The experiment's result.
@@ -54,7 +55,7 @@ fn goal_of(kin: &LegKinematics, base: Vector3<f32>, t: f32) -> Vector3<f32> {
 
 struct Track {
     base: Vector3<f32>,
-    start_com: Option<[f32; 2]>,
+    start_com: [f32; 2],
     path: Vec<[f32; 2]>,
     base_max: f32,
     goal_distance: Vec<f32>,
@@ -72,11 +73,11 @@ impl Trials for Stand {
         let task = agent.task_mut();
         task.set_zero_base_command(true);
         for i in 0..task.num_envs() {
-            let base = task.sim().state(i).base_position;
+            let (base, com) = (task.sim().state(i).base_position, task.sim().state(i).com_world);
             task.set_goal(i, goal_of(&self.kin[(first + i) % 4], base, 0.0));
             let track = Track {
                 base,
-                start_com: None,
+                start_com: [com.x, com.y],
                 path: Vec::new(),
                 base_max: 0.0,
                 goal_distance: Vec::new(),
@@ -96,9 +97,7 @@ impl Trials for Stand {
                 continue;
             }
             let s = task.sim().state(i);
-            let com = [s.com_world.x, s.com_world.y];
-            let c0 = *tr.start_com.get_or_insert(com);
-            tr.path.push([com[0] - c0[0], com[1] - c0[1]]);
+            tr.path.push([s.com_world.x - tr.start_com[0], s.com_world.y - tr.start_com[1]]);
             let b = s.base_position - tr.base;
             tr.base_max = tr.base_max.max(b.x.hypot(b.y));
             tr.goal_distance.push(foot_and_distance(task, i).1);
@@ -132,7 +131,7 @@ pub fn run(
                 com_max_distance_m: d.iter().cloned().fold(0.0, f32::max),
                 base_max_displacement_m: tr.base_max,
                 stayed_put: !tr.fell && tr.base_max <= cfg.stay_put_radius,
-                mean_goal_distance_m: mean(&tr.goal_distance).unwrap_or(f32::NAN),
+                mean_goal_distance_m: mean(&tr.goal_distance),
                 com_path: tr.path,
             }
         })

@@ -80,7 +80,8 @@ impl Trials for Tracking<'_> {
                 *s = (s.0 + foot_and_distance(task, i).1 as f64, s.1 + 1);
             }
         }
-        false
+        // Nothing left to measure once every env of the batch has fallen.
+        self.fell[first..first + task.num_envs()].iter().all(|&f| f)
     }
 }
 

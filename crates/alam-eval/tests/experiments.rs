@@ -92,7 +92,8 @@ fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
         let max = t.com_path.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f32::max);
         assert_eq!(max, t.com_max_distance_m);
         // The goal moves on 70 % of the reach sphere around the hip while the foot stands.
-        assert!(t.mean_goal_distance_m > 0.05 && t.mean_goal_distance_m < 0.6, "{}", t.mean_goal_distance_m);
+        let d = t.mean_goal_distance_m.unwrap();
+        assert!(d > 0.05 && d < 0.6, "{d}");
     }
 }
 
