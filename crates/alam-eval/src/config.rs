@@ -162,16 +162,12 @@ impl Default for FarConfig {
 impl EvalConfig {
     /// Parses and checks a TOML eval config; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = alam_train::config::parse_toml(text, origin)?;
-        cfg.validate().map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
-        Ok(cfg)
+        alam_train::config::parse_checked(text, origin, Self::validate)
     }
 
     /// Reads an eval config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
-        Self::from_toml(&text, &path.display().to_string())
+        alam_train::config::read_toml(path, Self::from_toml)
     }
 
     /// The config as TOML.

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::EvalError;
 use crate::config::FarConfig;
 use crate::harness::{EvalSetup, Policy, Scene};
-use crate::touch::{self, TouchTrial};
+use crate::touch::{self, TouchRules, TouchTrial};
 
 /// The trials at one distance.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -47,18 +47,14 @@ pub fn run(
 ) -> Result<FarResult, EvalError> {
     let groups = protocols::far(cfg.trials, cfg.height, cfg.seed);
     let sequences: Vec<_> = groups.iter().flat_map(|(_, goals)| goals.iter().map(|&g| vec![g])).collect();
-    let trials = touch::run(
-        setup,
-        policy,
-        &sequences,
-        cfg.success_threshold,
-        cfg.timeout_seconds,
-        cfg.seed,
+    let rules = TouchRules {
+        experiment: "far",
+        threshold: cfg.success_threshold,
+        timeout_seconds: cfg.timeout_seconds,
+        seed: cfg.seed,
         batch,
-        &|_| false,
-        scene,
-        "far",
-    )?;
+    };
+    let trials = touch::run(setup, policy, &sequences, &rules, &|_| false, scene)?;
     let rows: Vec<FarRow> = groups
         .iter()
         .zip(trials.chunks(cfg.trials))

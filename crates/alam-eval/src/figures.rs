@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf32;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -74,6 +75,26 @@ fn bounds(points: impl Iterator<Item = (f32, f32)>) -> (std::ops::Range<f32>, st
     (padded(x0, x1), padded(y0, y1))
 }
 
+type Chart<'c, 'a> = ChartContext<'c, BitMapBackend<'a>, Cartesian2d<RangedCoordf32, RangedCoordf32>>;
+
+/// A chart on `root` with a title, axes over `x` × `y` and their labels.
+fn axes<'c, 'a>(
+    root: &'c Plot<'a>,
+    title: &str,
+    x: std::ops::Range<f32>,
+    y: std::ops::Range<f32>,
+    (x_desc, y_desc): (&str, &str),
+) -> Result<Chart<'c, 'a>, Box<dyn std::error::Error>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, CAPTION)
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x, y)?;
+    chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw()?;
+    Ok(chart)
+}
+
 /// Font and size of the figure titles.
 const CAPTION: (&str, u32) = (FONT_NAME, 20);
 
@@ -83,13 +104,13 @@ fn stand_com(r: &StandResult, root: &Plot) -> DrawResult {
     // Equal scales on both axes, so a circle looks like one.
     let half = (xr.end - xr.start).max(yr.end - yr.start) / 2.0;
     let (cx, cy) = ((xr.start + xr.end) / 2.0, (yr.start + yr.end) / 2.0);
-    let mut chart = ChartBuilder::on(root)
-        .caption("Standing, moving leg: CoM path from its start (Fig. 4a)", CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d((cx - half * 4.0 / 3.0)..(cx + half * 4.0 / 3.0), (cy - half)..(cy + half))?;
-    chart.configure_mesh().x_desc("x, m").y_desc("y, m").draw()?;
+    let mut chart = axes(
+        root,
+        "Standing, moving leg: CoM path from its start (Fig. 4a)",
+        (cx - half * 4.0 / 3.0)..(cx + half * 4.0 / 3.0),
+        (cy - half)..(cy + half),
+        ("x, m", "y, m"),
+    )?;
     for t in &r.trials {
         let c = LEG_COLORS[alam_robot::LEG_NAMES.iter().position(|&l| l == t.leg).unwrap_or(0)];
         chart
@@ -111,13 +132,7 @@ fn histogram(root: &Plot, title: &str, x_desc: &str, values: &[f32], bins: usize
         counts[((v / width) as usize).min(bins - 1)] += 1;
     }
     let top = counts.iter().copied().max().unwrap_or(1).max(1) as f32;
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0f32..hi, 0.0f32..top * 1.1)?;
-    chart.configure_mesh().x_desc(x_desc).y_desc("steps").draw()?;
+    let mut chart = axes(root, title, 0.0f32..hi, 0.0f32..top * 1.1, (x_desc, "steps"))?;
     chart.draw_series(counts.iter().enumerate().map(|(b, &c)| {
         let x0 = b as f32 * width;
         Rectangle::new([(x0, 0.0), (x0 + width * 0.95, c as f32)], LEG_COLORS[0].filled())
@@ -128,13 +143,13 @@ fn histogram(root: &Plot, title: &str, x_desc: &str, values: &[f32], bins: usize
 /// Fig. 5(a): goals in the plane, coloured by their tracking error.
 fn tracking_goals(r: &TrackingResult, root: &Plot) -> DrawResult {
     let max = r.trials.iter().filter_map(|t| t.error_m).fold(0.0f32, f32::max).max(1e-3);
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Tracking error by goal (Fig. 5a), colour 0–{:.1} cm, ×: fell", max * 100.0), CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-5.5f32..5.5, -5.5f32..5.5)?;
-    chart.configure_mesh().x_desc("goal x, m").y_desc("goal y, m").draw()?;
+    let mut chart = axes(
+        root,
+        &format!("Tracking error by goal (Fig. 5a), colour 0–{:.1} cm, ×: fell", max * 100.0),
+        -5.5f32..5.5,
+        -5.5f32..5.5,
+        ("goal x, m", "goal y, m"),
+    )?;
     chart.draw_series(
         r.trials
             .iter()
@@ -150,13 +165,13 @@ fn tracking_goals(r: &TrackingResult, root: &Plot) -> DrawResult {
 fn tracking_height(r: &TrackingResult, root: &Plot) -> DrawResult {
     let errs: Vec<(f32, f32)> = r.trials.iter().filter_map(|t| t.error_m.map(|e| (t.goal[2], e * 100.0))).collect();
     let top = errs.iter().map(|p| p.1).fold(0.0f32, f32::max).max(0.1) * 1.1;
-    let mut chart = ChartBuilder::on(root)
-        .caption("Tracking error by goal height (Fig. 5b)", CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.18f32..0.52, 0.0f32..top)?;
-    chart.configure_mesh().x_desc("goal height, m").y_desc("error, cm").draw()?;
+    let mut chart = axes(
+        root,
+        "Tracking error by goal height (Fig. 5b)",
+        0.18f32..0.52,
+        0.0f32..top,
+        ("goal height, m", "error, cm"),
+    )?;
     chart.draw_series(errs.iter().map(|&p| Circle::new(p, 3, LEG_COLORS[0].mix(0.5).filled())))?;
     let means: Vec<(f32, f32)> =
         r.by_height.iter().filter_map(|b| b.mean_error_m.map(|m| ((b.from_m + b.to_m) / 2.0, m * 100.0))).collect();
@@ -172,13 +187,7 @@ fn tracking_height(r: &TrackingResult, root: &Plot) -> DrawResult {
 fn shuttle_base(r: &ShuttleResult, root: &Plot) -> DrawResult {
     let Some(t0) = r.trials.first() else { return Ok(()) };
     let (xr, yr) = bounds(t0.path.iter().map(|p| (p.t, p.x)).chain(t0.goals.iter().map(|g| (0.0, g[0]))));
-    let mut chart = ChartBuilder::on(root)
-        .caption("Shuttle run: base x, touches by leg", CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(xr, yr)?;
-    chart.configure_mesh().x_desc("time, s").y_desc("base x, m").draw()?;
+    let mut chart = axes(root, "Shuttle run: base x, touches by leg", xr, yr, ("time, s", "base x, m"))?;
     chart.draw_series(LineSeries::new(t0.path.iter().map(|p| (p.t, p.x)), BLACK.stroke_width(2)))?;
     for (l, &c) in LEG_COLORS.iter().enumerate() {
         let leg = alam_robot::LEG_NAMES[l];
@@ -208,13 +217,13 @@ fn radial_time(r: &RadialResult, root: &Plot) -> DrawResult {
         .map(|c| crate::mean(&c.iter().filter_map(|t| t.completion_seconds()).collect::<Vec<_>>()))
         .collect();
     let max = times.iter().flatten().cloned().fold(0.0f32, f32::max).max(1e-3);
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Radial reach: time to touch, 0–{max:.1} s; grey: not reached (Fig. 6a)"), CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-7.33f32..7.33, -5.5f32..5.5)?;
-    chart.configure_mesh().x_desc("x, m").y_desc("y, m").draw()?;
+    let mut chart = axes(
+        root,
+        &format!("Radial reach: time to touch, 0–{max:.1} s; grey: not reached (Fig. 6a)"),
+        -7.33f32..7.33,
+        -5.5f32..5.5,
+        ("x, m", "y, m"),
+    )?;
     let step = 2.0 * PI / ANGLES as f32;
     for (g, t) in times.iter().enumerate() {
         let (ring, k) = (g / ANGLES, g % ANGLES);
@@ -233,13 +242,13 @@ fn radial_time(r: &RadialResult, root: &Plot) -> DrawResult {
 /// Fig. 6(c): base paths to the 5 m goals, each point coloured by the manipulation leg, with
 /// a heading tick.
 fn radial_paths(r: &RadialResult, root: &Plot) -> DrawResult {
-    let mut chart = ChartBuilder::on(root)
-        .caption("Radial reach: paths to the 5 m goals, colour = manipulation leg (Fig. 6c)", CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-7.33f32..7.33, -5.5f32..5.5)?;
-    chart.configure_mesh().x_desc("x, m").y_desc("y, m").draw()?;
+    let mut chart = axes(
+        root,
+        "Radial reach: paths to the 5 m goals, colour = manipulation leg (Fig. 6c)",
+        -7.33f32..7.33,
+        -5.5f32..5.5,
+        ("x, m", "y, m"),
+    )?;
     for t in r.trials.iter().filter(|t| !t.path.is_empty()) {
         chart.draw_series(LineSeries::new(t.path.iter().map(|p| (p.x, p.y)), BLACK.mix(0.3)))?;
         chart.draw_series(t.path.iter().step_by(4).map(|p| {
@@ -261,13 +270,13 @@ fn radial_paths(r: &RadialResult, root: &Plot) -> DrawResult {
 
 /// Fig. 7: success rate against goal distance.
 fn far_success(r: &FarResult, root: &Plot) -> DrawResult {
-    let mut chart = ChartBuilder::on(root)
-        .caption("Far goals: success rate (foot within threshold) by distance (Fig. 7)", CAPTION)
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0f32..10.5, 0.0f32..1.05)?;
-    chart.configure_mesh().x_desc("goal distance, m").y_desc("success rate").draw()?;
+    let mut chart = axes(
+        root,
+        "Far goals: success rate (foot within threshold) by distance (Fig. 7)",
+        0.0f32..10.5,
+        0.0f32..1.05,
+        ("goal distance, m", "success rate"),
+    )?;
     let pts: Vec<(f32, f32)> = r.rows.iter().map(|row| (row.distance_m, row.success_rate)).collect();
     chart.draw_series(LineSeries::new(pts.iter().copied(), LEG_COLORS[2].stroke_width(3)))?;
     chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, LEG_COLORS[2].filled())))?;

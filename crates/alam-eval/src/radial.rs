@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::RadialConfig;
 use crate::harness::{EvalSetup, Policy, Scene};
-use crate::touch::{self, TouchTrial};
+use crate::touch::{self, TouchRules, TouchTrial};
 use crate::{EvalError, mean};
 
 /// One ring of goals at the same distance.
@@ -51,18 +51,14 @@ pub fn run(
     let sequences: Vec<_> = goals.iter().flat_map(|&g| std::iter::repeat_n(vec![g], cfg.trials)).collect();
     let last_ring = (goals.len() - ANGLES) * cfg.trials;
     let record = |k: usize| k >= last_ring && (k - last_ring).is_multiple_of(cfg.trials);
-    let trials = touch::run(
-        setup,
-        policy,
-        &sequences,
-        cfg.touch_threshold,
-        cfg.timeout_seconds,
-        cfg.seed,
+    let rules = TouchRules {
+        experiment: "radial",
+        threshold: cfg.touch_threshold,
+        timeout_seconds: cfg.timeout_seconds,
+        seed: cfg.seed,
         batch,
-        &record,
-        scene,
-        "radial",
-    )?;
+    };
+    let trials = touch::run(setup, policy, &sequences, &rules, &record, scene)?;
     let per_ring = ANGLES * cfg.trials;
     let rings = trials
         .chunks(per_ring)

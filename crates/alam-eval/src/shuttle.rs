@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::ShuttleConfig;
 use crate::harness::{EvalSetup, Policy, Scene};
-use crate::touch::{self, TouchTrial};
+use crate::touch::{self, TouchRules, TouchTrial};
 use crate::{EvalError, mean};
 
 /// The experiment's result.
@@ -33,18 +33,14 @@ pub fn run(
     scene: Option<&mut Scene>,
 ) -> Result<ShuttleResult, EvalError> {
     let sequences = vec![protocols::shuttle(cfg.touches, cfg.distance, cfg.height); cfg.trials];
-    let trials = touch::run(
-        setup,
-        policy,
-        &sequences,
-        cfg.touch_threshold,
-        cfg.timeout_seconds,
-        cfg.seed,
+    let rules = TouchRules {
+        experiment: "shuttle",
+        threshold: cfg.touch_threshold,
+        timeout_seconds: cfg.timeout_seconds,
+        seed: cfg.seed,
         batch,
-        &|k| k == 0,
-        scene,
-        "shuttle",
-    )?;
+    };
+    let trials = touch::run(setup, policy, &sequences, &rules, &|k| k == 0, scene)?;
     let totals: Vec<f32> = trials.iter().filter_map(TouchTrial::completion_seconds).collect();
     let mut by_leg = [0; 4];
     for t in trials.iter().flat_map(|t| &t.touches) {

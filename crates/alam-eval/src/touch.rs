@@ -122,20 +122,28 @@ impl Trials for Touching<'_> {
     }
 }
 
-/// Runs one trial per goal sequence for `timeout` s at most; `record_path(k)` says whether
-/// trial k's base path is kept.
-#[allow(clippy::too_many_arguments)]
+/// How the trials of one experiment run.
+pub struct TouchRules {
+    /// The experiment's name (its MCAP topic `/eval/<name>`).
+    pub experiment: &'static str,
+    /// A touch: the foot within this distance of the goal, m.
+    pub threshold: f32,
+    /// A trial ends unfinished after this long, s.
+    pub timeout_seconds: f32,
+    /// Seed of the envs.
+    pub seed: u64,
+    /// Envs stepped together at most.
+    pub batch: usize,
+}
+
+/// Runs one trial per goal sequence; `record_path(k)` says whether trial k's base path is kept.
 pub fn run(
     setup: &EvalSetup,
     policy: &dyn Policy,
     sequences: &[Vec<Vector3<f32>>],
-    threshold: f32,
-    timeout: f32,
-    seed: u64,
-    batch: usize,
+    rules: &TouchRules,
     record_path: &dyn Fn(usize) -> bool,
     mut scene: Option<&mut Scene>,
-    experiment: &str,
 ) -> Result<Vec<TouchTrial>, EvalError> {
     let n = sequences.len();
     let trials = sequences
@@ -149,7 +157,9 @@ pub fn run(
         })
         .collect();
     let (dt, next, closest) = (setup.policy_dt(), vec![0; n], vec![f32::INFINITY; n]);
+    let threshold = rules.threshold;
     let mut exp = Touching { sequences, threshold, dt, record_path, trials, next, closest };
+    let (batch, seed, timeout) = (rules.batch, rules.seed, rules.timeout_seconds);
     run_batches(setup, policy, n, batch, seed, timeout, scene.as_deref_mut(), &mut exp)?;
     let mut trials = exp.trials;
     for (t, &c) in trials.iter_mut().zip(&exp.closest) {
@@ -159,7 +169,7 @@ pub fn run(
         for (k, t) in trials.iter().enumerate().take(1000) {
             let mut v = serde_json::to_value(t).expect("serialises");
             v.as_object_mut().expect("object").remove("path");
-            s.log_trial(experiment, &v, k as f64);
+            s.log_trial(rules.experiment, &v, k as f64);
         }
     }
     Ok(trials)

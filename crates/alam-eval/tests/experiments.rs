@@ -55,7 +55,8 @@ fn a_goal_at_the_foot_is_touched_at_once_and_a_far_one_never() {
     let foot = fr_foot(&s);
     let (near, far) = (foot + Vector3::new(0.0, 0.0, 0.02), foot + Vector3::new(0.3, -0.4, 0.0));
     let sequences = vec![vec![near], vec![far], vec![near, far]];
-    let trials = touch::run(&s, &HoldStill, &sequences, 0.05, 1.0, 0, 8, &|k| k == 2, None, "test").unwrap();
+    let rules = touch::TouchRules { experiment: "test", threshold: 0.05, timeout_seconds: 1.0, seed: 0, batch: 8 };
+    let trials = touch::run(&s, &HoldStill, &sequences, &rules, &|k| k == 2, None).unwrap();
     let dt = s.policy_dt();
     assert!(trials[0].completed() && !trials[0].fell);
     assert_eq!(trials[0].touches.len(), 1);

@@ -161,19 +161,33 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> R
     })
 }
 
+/// [`parse_toml`], then `validate` (whose message names the key and the expected range).
+pub fn parse_checked<T: serde::de::DeserializeOwned>(
+    text: &str,
+    origin: &str,
+    validate: impl Fn(&T) -> Result<(), String>,
+) -> Result<T, ConfigError> {
+    let cfg: T = parse_toml(text, origin)?;
+    validate(&cfg).map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
+    Ok(cfg)
+}
+
+/// Reads `path` and parses it with `parse`, which is told the path for its errors.
+pub fn read_toml<T>(path: &Path, parse: impl Fn(&str, &str) -> Result<T, ConfigError>) -> Result<T, ConfigError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+    parse(&text, &path.display().to_string())
+}
+
 impl TrainConfig {
     /// Parses and validates a TOML config; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = parse_toml(text, origin)?;
-        cfg.validate().map_err(|detail| ConfigError::Range { origin: origin.to_string(), detail })?;
-        Ok(cfg)
+        parse_checked(text, origin, Self::validate)
     }
 
     /// Reads a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
-        Self::from_toml(&text, &path.display().to_string())
+        read_toml(path, Self::from_toml)
     }
 
     /// The embedded default config.
