@@ -58,23 +58,24 @@ pub struct EvalArgs {
     compare: Vec<PathBuf>,
 }
 
-fn experiments(which: &[Which]) -> Vec<Experiment> {
-    if which.contains(&Which::All) {
-        return Experiment::ALL.to_vec();
+impl Which {
+    /// The experiment it names (None: all of them).
+    fn experiment(self) -> Option<Experiment> {
+        match self {
+            Which::All => None,
+            Which::Stand => Some(Experiment::Stand),
+            Which::Tracking => Some(Experiment::Tracking),
+            Which::Shuttle => Some(Experiment::Shuttle),
+            Which::Radial => Some(Experiment::Radial),
+            Which::Far => Some(Experiment::Far),
+        }
     }
-    Experiment::ALL
-        .into_iter()
-        .filter(|e| {
-            which.iter().any(|w| match w {
-                Which::All => true,
-                Which::Stand => *e == Experiment::Stand,
-                Which::Tracking => *e == Experiment::Tracking,
-                Which::Shuttle => *e == Experiment::Shuttle,
-                Which::Radial => *e == Experiment::Radial,
-                Which::Far => *e == Experiment::Far,
-            })
-        })
-        .collect()
+}
+
+/// The experiments named, in the paper's order.
+fn experiments(which: &[Which]) -> Vec<Experiment> {
+    let named: Vec<Option<Experiment>> = which.iter().map(|w| w.experiment()).collect();
+    Experiment::ALL.into_iter().filter(|e| named.contains(&None) || named.contains(&Some(*e))).collect()
 }
 
 pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Result<()> {

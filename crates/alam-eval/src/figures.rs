@@ -210,12 +210,7 @@ fn shuttle_base(r: &ShuttleResult, root: &Plot) -> DrawResult {
 /// Fig. 6(a): time to touch each radial goal, as coloured annular sectors (+x up the page is
 /// the robot's initial heading, to the right).
 fn radial_time(r: &RadialResult, root: &Plot) -> DrawResult {
-    let trials = (r.trials.len() / (5 * ANGLES)).max(1);
-    let times: Vec<Option<f32>> = r
-        .trials
-        .chunks(trials)
-        .map(|c| crate::mean(&c.iter().filter_map(|t| t.completion_seconds()).collect::<Vec<_>>()))
-        .collect();
+    let times = r.goal_mean_seconds();
     let max = times.iter().flatten().cloned().fold(0.0f32, f32::max).max(1e-3);
     let mut chart = axes(
         root,

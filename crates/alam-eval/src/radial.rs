@@ -39,6 +39,18 @@ pub struct RadialResult {
 /// Goals per ring (every 30°).
 pub const ANGLES: usize = 12;
 
+impl RadialResult {
+    /// Mean time to touch of each goal over its trials (None: never touched), in the order of
+    /// [`protocols::radial`].
+    pub fn goal_mean_seconds(&self) -> Vec<Option<f32>> {
+        let per_goal = (self.trials.len() / (5 * ANGLES)).max(1);
+        self.trials
+            .chunks(per_goal)
+            .map(|c| mean(&c.iter().filter_map(TouchTrial::completion_seconds).collect::<Vec<_>>()))
+            .collect()
+    }
+}
+
 /// Runs the experiment.
 pub fn run(
     setup: &EvalSetup,

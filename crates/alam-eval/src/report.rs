@@ -153,14 +153,9 @@ pub fn markdown(r: &Results) -> String {
         let header: Vec<String> = (0..ANGLES).map(|k| format!("{}°", k * 30)).collect();
         let _ = writeln!(w, "| distance | {} | reached |", header.join(" | "));
         let _ = writeln!(w, "|---|{}---|", "---|".repeat(ANGLES));
-        let trials = (s.trials.len() / (5 * ANGLES)).max(1);
-        for (ring, goals) in s.trials.chunks(ANGLES * trials).enumerate() {
-            let cells: Vec<String> = goals
-                .chunks(trials)
-                .map(|c| secs(crate::mean(&c.iter().filter_map(|t| t.completion_seconds()).collect::<Vec<_>>())))
-                .collect();
-            let reached = s.rings.get(ring).map_or(0, |r| r.reached);
-            let _ = writeln!(w, "| {} m | {} | {reached}/{} |", ring + 1, cells.join(" | "), goals.len());
+        for (ring, (times, r)) in s.goal_mean_seconds().chunks(ANGLES).zip(&s.rings).enumerate() {
+            let cells: Vec<String> = times.iter().map(|&t| secs(t)).collect();
+            let _ = writeln!(w, "| {} m | {} | {}/{} |", ring + 1, cells.join(" | "), r.reached, r.trials);
         }
     }
     if let Some(f) = &r.far {
