@@ -8,10 +8,12 @@ mod train;
 
 use std::path::PathBuf;
 
-/// Large tensor buffers of the PPO update are freed and reallocated every mini-batch; mimalloc
-/// reuses them where glibc returns them to the kernel (`alam bench learner` measures it).
+/// mimalloc for the many small allocations, with the large tensor buffers that the PPO update
+/// frees and reallocates every mini-batch kept for reuse instead of going back to the kernel
+/// (`alam bench learner` measures it).
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: alam_ppo::block_cache::BlockCache<mimalloc::MiMalloc> =
+    alam_ppo::block_cache::BlockCache::new(mimalloc::MiMalloc);
 use std::process::ExitCode;
 
 use anyhow::Context as _;

@@ -134,6 +134,232 @@ impl<B: Backend + FusedElu, C: CheckpointStrategy> FusedElu for Autodiff<B, C> {
     }
 }
 
+/// The extension: a linear layer y = x·W + b, optionally followed by ELU, with its backward.
+///
+/// On Flex, burn's `linear` is a matmul into a zero-filled buffer that is then copied to align
+/// it, followed by a broadcast bias add into another buffer: four passes over every
+/// activation before the ELU's own. Here the matrix multiply writes straight into an
+/// uninitialised buffer and one pass adds the bias and applies the ELU in place; backward, one
+/// pass forms the pre-activation gradient and the bias gradient together.
+#[backend_extension(Flex, Autodiff)]
+pub trait FusedLinear: Backend {
+    /// y = x·W + b, then ELU when `elu`; x is `[rows, in]`, W `[in, out]`, b `[out]`.
+    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self>;
+    /// The gradient at the pre-activation z from the output gradient and the output y
+    /// (through the ELU when `elu`), and its column sums (the bias gradient).
+    fn fused_linear_output_backward(
+        grad: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        elu: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+    /// dz·Wᵀ: the input gradient.
+    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// xᵀ·dz: the weight gradient.
+    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// `layer(x)`, then ELU when `elu`, through the fused kernels (the CPU backend, with or without
+/// autodiff).
+pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool) -> Tensor<2> {
+    let b = layer.bias.as_ref().expect("alam's linear layers have a bias").val();
+    Tensor::from_dispatch(<Dispatch as FusedLinear>::fused_linear(
+        x.into_dispatch(),
+        layer.weight.val().into_dispatch(),
+        b.into_dispatch(),
+        elu,
+    ))
+}
+
+/// Rows per parallel task of the row-wise passes.
+const ROW_CHUNK: usize = 64;
+
+fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
+    let (t, shape) = contiguous_f32(t);
+    assert_eq!(shape.num_dims(), 2, "the fused linear layer takes matrices, got shape {shape:?}");
+    (t, shape[0], shape[1])
+}
+
+/// `lhs·rhs` (or with either transposed) written into a new, uninitialised `[m, n]` buffer.
+/// `lhs` is `[m, k]` (`[k, m]` when `lhs_t`), `rhs` `[k, n]` (`[n, k]` when `rhs_t`).
+fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize, n: usize) -> Vec<f32> {
+    assert!(lhs.len() == m * k && rhs.len() == k * n, "matmul operand sizes");
+    let (lhs_cs, lhs_rs) = if lhs_t { (m as isize, 1) } else { (1, k as isize) };
+    let (rhs_cs, rhs_rs) = if rhs_t { (k as isize, 1) } else { (1, n as isize) };
+    // As Flex: below this many multiply-adds threads cost more than they save.
+    let parallelism = if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+    let mut out: Vec<f32> = Vec::with_capacity(m * n);
+    // SAFETY: the pointers and strides describe the checked slices; with `read_dst` false gemm
+    // only writes `out`, every one of its `m·n` elements.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            rhs.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+        out.set_len(m * n);
+    }
+    out
+}
+
+fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(v, shape.to_vec()))
+}
+
+#[inline(always)]
+fn elu_scalar(z: f32) -> f32 {
+    if z > 0.0 { z } else { exp_nonpositive(z) - 1.0 }
+}
+
+impl FusedLinear for Flex {
+    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self> {
+        let (x, m, k) = matrix(&x);
+        let (w, kw, n) = matrix(&w);
+        let (b, _) = contiguous_f32(&b);
+        assert_eq!(k, kw, "linear: input width {k} against weight rows {kw}");
+        let bias = b.as_slice::<f32>().expect("contiguous f32");
+        assert_eq!(bias.len(), n, "linear: bias length");
+        let mut y = matmul(x.as_slice().expect("f32"), false, w.as_slice().expect("f32"), false, m, k, n);
+        y.par_chunks_mut(ROW_CHUNK * n).for_each(|rows| {
+            for row in rows.chunks_exact_mut(n) {
+                if elu {
+                    row.iter_mut().zip(bias).for_each(|(y, &b)| *y = elu_scalar(*y + b));
+                } else {
+                    row.iter_mut().zip(bias).for_each(|(y, &b)| *y += b);
+                }
+            }
+        });
+        tensor(y, &[m, n])
+    }
+
+    fn fused_linear_output_backward(
+        grad: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        elu: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        let (g, m, n) = matrix(&grad);
+        let gs = g.as_slice::<f32>().expect("f32");
+        let (dz, src) = if elu {
+            let (y, my, ny) = matrix(&y);
+            assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
+            let dz = map2(&g, Some(&y), |g, y| if y > 0.0 { g } else { g * (y + 1.0) });
+            (dz.clone(), Some(dz))
+        } else {
+            (g.clone(), None)
+        };
+        let dzs = src.as_ref().map_or(gs, |t| t.as_slice::<f32>().expect("f32"));
+        // Column sums over fixed row blocks, added in block order: the same result for any
+        // thread count.
+        let partial: Vec<Vec<f32>> = dzs
+            .par_chunks(ROW_CHUNK * n)
+            .map(|rows| {
+                let mut s = vec![0.0f32; n];
+                for row in rows.chunks_exact(n) {
+                    s.iter_mut().zip(row).for_each(|(s, &v)| *s += v);
+                }
+                s
+            })
+            .collect();
+        let mut db = vec![0.0f32; n];
+        for p in &partial {
+            db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
+        }
+        (dz, tensor(db, &[n]))
+    }
+
+    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (w, k, n) = matrix(&w);
+        let (dz, m, nz) = matrix(&dz);
+        assert_eq!(n, nz, "linear backward: weight columns against gradient width");
+        tensor(matmul(dz.as_slice().expect("f32"), false, w.as_slice().expect("f32"), true, m, n, k), &[m, k])
+    }
+
+    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (x, m, k) = matrix(&x);
+        let (dz, mz, n) = matrix(&dz);
+        assert_eq!(m, mz, "linear backward: input rows against gradient rows");
+        tensor(matmul(x.as_slice().expect("f32"), true, dz.as_slice().expect("f32"), false, k, m, n), &[k, n])
+    }
+}
+
+#[derive(Debug)]
+struct LinearBackward {
+    elu: bool,
+}
+
+impl<B: Backend + FusedLinear> Backward<B, 3> for LinearBackward {
+    /// x (when W needs a gradient), W (when x does) and the output y (when ELU follows).
+    type State = (Option<FloatTensor<B>>, Option<FloatTensor<B>>, Option<FloatTensor<B>>);
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (x, w, y) = ops.state;
+        let y = y.unwrap_or_else(|| grad.clone());
+        let (dz, db) = B::fused_linear_output_backward(grad, y, self.elu);
+        if let (Some(node), Some(w)) = (node_x, w) {
+            grads.register::<B>(node.id, B::fused_linear_x_backward(w, dz.clone()));
+        }
+        if let (Some(node), Some(x)) = (node_w, x) {
+            grads.register::<B>(node.id, B::fused_linear_weight_backward(x, dz));
+        }
+        if let Some(node) = node_b {
+            grads.register::<B>(node.id, db);
+        }
+    }
+}
+
+impl<B: Backend + FusedLinear, C: CheckpointStrategy> FusedLinear for Autodiff<B, C> {
+    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self> {
+        let (x_tracked, w_tracked) = (x.is_tracked(), w.is_tracked());
+        let ops = LinearBackward { elu };
+        match ops.prepare::<C>([x.node(), w.node(), b.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let (x, w) = (x.into_primitive(), w.into_primitive());
+                let y = B::fused_linear(x.clone(), w.clone(), b.into_primitive(), elu);
+                let state = (w_tracked.then_some(x), x_tracked.then_some(w), elu.then(|| y.clone()));
+                prep.finish(state, y)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(B::fused_linear(x.into_primitive(), w.into_primitive(), b.into_primitive(), elu))
+            }
+        }
+    }
+
+    // The backward kernels run inside backward passes only, which are not differentiated again.
+    fn fused_linear_output_backward(
+        grad: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        elu: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        let (dz, db) = B::fused_linear_output_backward(Self::inner(grad), Self::inner(y), elu);
+        (Self::from_inner(dz), Self::from_inner(db))
+    }
+
+    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::from_inner(B::fused_linear_x_backward(Self::inner(w), Self::inner(dz)))
+    }
+
+    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::from_inner(B::fused_linear_weight_backward(Self::inner(x), Self::inner(dz)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,6 +2,7 @@
 
 pub mod adaptation;
 pub mod bench;
+pub mod block_cache;
 pub mod checkpoint;
 pub mod env;
 pub mod fused;

@@ -48,10 +48,7 @@ impl Mlp {
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let n = self.layers.len();
         for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if i + 1 < n {
-                x = elu(x);
-            }
+            x = crate::fused::linear(x, layer, i + 1 < n);
         }
         x
     }

@@ -185,3 +185,55 @@ fn the_fused_elu_equals_burns_composed_ops_in_value_and_gradient() {
         assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0));
     }
 }
+
+#[test]
+fn the_fused_linear_layer_equals_burns_linear_in_value_and_gradients() {
+    use alam_ppo::fused::{elu_composed, linear};
+    let device = device();
+    let mut rng = alam_ppo::rng::LearnerRng::new(5);
+    // The second size is past the threshold where the matrix multiply runs on several threads;
+    // neither row count is a multiple of the row blocks.
+    for (rows, input, output) in [(300, 77, 45), (2001, 96, 128)] {
+        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
+        let (xs, ws, bs, cs) = (draw(rows * input), draw(input * output), draw(output), draw(rows * output));
+        let data = |v: &Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v.clone(), shape);
+        for elu in [true, false] {
+            let run = |fused: bool| {
+                // A transposed (non-contiguous) input, as backward passes produce them.
+                let x = Tensor::<2>::from_data(data(&xs, vec![input, rows]), &device).require_grad();
+                let layer = burn::nn::Linear {
+                    weight: burn::module::Param::from_tensor(Tensor::from_data(
+                        data(&ws, vec![input, output]),
+                        &device,
+                    )),
+                    bias: Some(burn::module::Param::from_tensor(Tensor::from_data(data(&bs, vec![output]), &device))),
+                };
+                let y = if fused {
+                    linear(x.clone().transpose(), &layer, elu)
+                } else {
+                    let z = layer.forward(x.clone().transpose());
+                    if elu { elu_composed(z) } else { z }
+                };
+                let c = Tensor::<2>::from_data(data(&cs, vec![rows, output]), &device);
+                let grads = (y.clone() * c).sum().backward();
+                let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+                let gb =
+                    layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+                [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
+            };
+            let (fused, reference) = (run(true), run(false));
+            // The weight and bias gradients sum over up to 2,001 rows in another order.
+            for (what, (a, b)) in
+                ["value", "input gradient", "weight gradient", "bias gradient"].iter().zip(fused.iter().zip(&reference))
+            {
+                assert_eq!(a.len(), b.len(), "{what}");
+                for (k, (a, b)) in a.iter().zip(b).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 5e-5 * b.abs().max(1.0),
+                        "{rows}×{input}→{output} elu {elu}: {what} {k}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+}
