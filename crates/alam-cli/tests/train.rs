@@ -275,17 +275,16 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
     assert!(out_dir.join("manipulation/final").is_dir());
 }
 
-/// Stage 1 learns on the Go1: over 60 iterations of 512 envs the mean step reward rises and
-/// episodes get longer. Minutes in release: `cargo test --release -p alam-cli --test train -- --ignored`.
+/// Stage 1 learns on the Go1: over 60 iterations of 256 envs the mean step reward and the
+/// episode length at least double (measured: 5.5× and 5.7×; 32 s in release).
 #[test]
-#[ignore]
 fn locomotion_reward_rises_over_sixty_iterations() {
     let dir = scratch("learns");
     let config = write(
         &dir,
         "learn.toml",
-        "seed = 2\n[task]\nonly_positive_rewards = true\n[locomotion]\nenvs = 512\niterations = 60\nsave_every = 1000\n\
-         [locomotion.ppo.network]\nactor_hidden = [128, 64]\ncritic_hidden = [128, 64]\ninit_std = 0.5\n[log]\nscene_every = 0\n",
+        "seed = 2\n[task]\nonly_positive_rewards = true\n[locomotion]\nenvs = 256\niterations = 60\nsave_every = 1000\n\
+         [locomotion.ppo.network]\nactor_hidden = [64, 64]\ncritic_hidden = [64, 64]\ninit_std = 0.5\n[log]\nscene_every = 0\n",
     );
     let out_dir = dir.join("run");
     let out = alam(&["train", "--config", &config, "--out", out_dir.to_str().unwrap(), "--stage", "locomotion"]);

@@ -237,3 +237,28 @@ fn the_fused_linear_layer_equals_burns_linear_in_value_and_gradients() {
         }
     }
 }
+
+#[test]
+fn the_fused_linear_layer_gives_the_same_bits_on_one_or_two_threads() {
+    use alam_ppo::fused::linear;
+    let device = device();
+    let (rows, input, output) = (2001, 96, 128); // past the multi-threaded matrix multiply threshold
+    let mut rng = alam_ppo::rng::LearnerRng::new(9);
+    let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
+    let (xs, ws, bs) = (draw(rows * input), draw(input * output), draw(output));
+    let run = || {
+        let data = |v: &Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v.clone(), shape);
+        let x = Tensor::<2>::from_data(data(&xs, vec![rows, input]), &device).require_grad();
+        let layer = burn::nn::Linear {
+            weight: burn::module::Param::from_tensor(Tensor::from_data(data(&ws, vec![input, output]), &device)),
+            bias: Some(burn::module::Param::from_tensor(Tensor::from_data(data(&bs, vec![output]), &device))),
+        };
+        let y = linear(x.clone(), &layer, true);
+        let grads = y.clone().square().sum().backward();
+        let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        let gb = layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
+    };
+    let on = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(run);
+    assert!(on(1) == on(2), "the fused linear layer depends on the thread count");
+}

@@ -426,10 +426,13 @@ const NAIVE: &[Term] = &[
     t("action_rate", -0.01, naive_action_rate),
 ];
 
-/// Table 3 (w16..w25, w_Ĝ = 5).
+/// Table 3 (w16..w25, w_Ĝ = 5), except w25.
 ///
-/// Note: w25 = −1 on ‖q̈‖ (rad/s², so values in the hundreds) dwarfs the goal terms; it is
-/// kept as printed and can be changed in config.
+/// w25 is −8e-4, Table 2's weight on the same joint accelerations, not the −1 printed in
+/// Table 3: ‖q̈‖ of a Go1 on three legs is ≈ 370 rad/s², so at −1 that one term was ≈ 500× the
+/// goal terms, the summed reward clipped to zero on every step and stage 3 learned nothing
+/// (150 iterations at reward 0). The printed value is one config line away:
+/// `[task.manipulation_rewards.weights] joint_acc = -1.0`.
 const MANIPULATION: &[Term] = &[
     t("goal_tracking", 1.0, goal_tracking),
     t("projected_goal_tracking", 5.0, projected_goal_tracking),
@@ -441,7 +444,7 @@ const MANIPULATION: &[Term] = &[
     t("collision", -1.0, collision),
     t("joint_limits", -8e-4, joint_limits),
     t("joint_vel", -8e-2, joint_vel),
-    t("joint_acc", -1.0, all_joint_acc),
+    t("joint_acc", -8e-4, all_joint_acc),
 ];
 
 /// The locomotion terms for a balance variant.
