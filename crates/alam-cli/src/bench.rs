@@ -12,7 +12,7 @@ use serde::Serialize;
 pub enum BenchCommand {
     /// The Go1 standing under PD with zero action, stepped in parallel.
     Sim(SimBenchArgs),
-    /// PPO update samples/s and actor inference time for the paper's network (CPU backend).
+    /// PPO update samples/s and actor inference time for the paper's network or `--hidden` (CPU backend).
     Learner(LearnerBenchArgs),
 }
 
@@ -24,6 +24,10 @@ pub struct LearnerBenchArgs {
     /// Mini-batch sizes to measure.
     #[arg(long, value_delimiter = ',', default_value = "24576,4096")]
     mini_batch: Vec<usize>,
+    /// Hidden sizes of actor and critic (default: the paper's 512,256,128; the default
+    /// config's are 256,128,64).
+    #[arg(long, value_delimiter = ',', default_value = "512,256,128")]
+    hidden: Vec<usize>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -33,7 +37,10 @@ fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.repeats >= 1, "--repeats must be ≥ 1, got {}", a.repeats);
     anyhow::ensure!(a.mini_batch.iter().all(|&m| m >= 1), "--mini-batch sizes must be ≥ 1, got {:?}", a.mini_batch);
     let obs = alam_task::ObsLayout::locomotion().size();
-    let cfg = alam_ppo::PpoConfig::default();
+    anyhow::ensure!(a.hidden.iter().all(|&h| h >= 1), "--hidden sizes must be ≥ 1, got {:?}", a.hidden);
+    let mut cfg = alam_ppo::PpoConfig::default();
+    cfg.network.actor_hidden = a.hidden.clone();
+    cfg.network.critic_hidden = a.hidden;
     let device = burn::tensor::Device::flex().autodiff();
     let r = alam_ppo::bench::bench_learner(&cfg, obs, alam_robot::NUM_JOINTS, &a.mini_batch, 4096, a.repeats, device);
     if a.json {
