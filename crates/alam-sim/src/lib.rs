@@ -5,6 +5,7 @@
 
 mod batch;
 mod config;
+mod ground;
 mod state;
 mod world;
 

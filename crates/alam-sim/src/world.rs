@@ -17,6 +17,7 @@ use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 
 use crate::config::{RandomizationConfig, SimConfig};
+use crate::ground::{GroundDispatcher, HALF_THICKNESS as GROUND_HALF_THICKNESS, ground_shape};
 use crate::state::RobotState;
 
 /// The 14 randomised parameters R of Table 1: payload, friction and 12 motor strengths.
@@ -238,10 +239,11 @@ impl Go1World {
         // Robot colliders touch only the ground (group 2); the ground touches the robots (group 1).
         let robot_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let ground_groups = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
-        // A half-space, not a slab: parry's sphere– and capsule–half-space contacts allocate
-        // nothing, while its generic box contacts allocate per contact per step (measured).
+        // A wide box whose contacts are the half-space's of its top face (see `ground`).
+        world.narrow_phase = NarrowPhase::with_query_dispatcher(GroundDispatcher);
         let ground = world.colliders.insert(
-            ColliderBuilder::new(SharedShape::halfspace(Vector::Z))
+            ColliderBuilder::new(ground_shape())
+                .translation(Vector::new(0.0, 0.0, -GROUND_HALF_THICKNESS))
                 .collision_groups(ground_groups)
                 .friction(crate::config::NOMINAL_FRICTION),
         );

@@ -131,6 +131,12 @@ fn with_zero_stiffness_the_trunk_collapses_and_a_fall_is_reported() {
         }
     }
     assert!(fell, "no fall reported within 3 s");
+    // The collapsed robot then lies on the ground, not in it (the trunk box is 9–11 cm thick).
+    for _ in 0..50 {
+        sim.step(&targets);
+    }
+    let z = sim.state(0).base_position.z;
+    assert!(z > 0.035, "trunk sank to {z}");
 }
 
 #[test]
