@@ -24,10 +24,10 @@ pub struct LearnerBenchArgs {
     /// Mini-batch sizes to measure.
     #[arg(long, value_delimiter = ',', default_value = "24576,4096")]
     mini_batch: Vec<usize>,
-    /// Hidden sizes of actor and critic (default: the paper's 512,256,128; the default
-    /// config's are 256,128,64).
-    #[arg(long, value_delimiter = ',', default_value = "512,256,128")]
-    hidden: Vec<usize>,
+    /// Hidden sizes of actor and critic (default: the paper's network, `NetworkConfig`'s
+    /// default; the default config's are 256,128,64).
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -37,10 +37,12 @@ fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.repeats >= 1, "--repeats must be ≥ 1, got {}", a.repeats);
     anyhow::ensure!(a.mini_batch.iter().all(|&m| m >= 1), "--mini-batch sizes must be ≥ 1, got {:?}", a.mini_batch);
     let obs = alam_task::ObsLayout::locomotion().size();
-    anyhow::ensure!(a.hidden.iter().all(|&h| h >= 1), "--hidden sizes must be ≥ 1, got {:?}", a.hidden);
     let mut cfg = alam_ppo::PpoConfig::default();
-    cfg.network.actor_hidden = a.hidden.clone();
-    cfg.network.critic_hidden = a.hidden;
+    if let Some(hidden) = a.hidden {
+        anyhow::ensure!(hidden.iter().all(|&h| h >= 1), "--hidden sizes must be ≥ 1, got {hidden:?}");
+        cfg.network.actor_hidden = hidden.clone();
+        cfg.network.critic_hidden = hidden;
+    }
     let device = burn::tensor::Device::flex().autodiff();
     let r = alam_ppo::bench::bench_learner(&cfg, obs, alam_robot::NUM_JOINTS, &a.mini_batch, 4096, a.repeats, device);
     if a.json {

@@ -248,6 +248,12 @@ impl McapLog {
             .map_err(|source| LogError::Mcap { path: self.partial.clone(), source })
     }
 
+    /// Closes the current chunk and writes it out, so a reader of the `.partial` file (a viewer
+    /// watching a run) sees everything logged so far.
+    pub fn flush(&self) -> Result<(), LogError> {
+        self.handle.flush().map_err(|source| LogError::Mcap { path: self.partial.clone(), source })
+    }
+
     /// Closes the file and moves it to its final name.
     pub fn finish(self) -> Result<PathBuf, LogError> {
         let Self { handle, partial, path, .. } = self;
@@ -256,5 +262,43 @@ impl McapLog {
         file.sync_all().map_err(|source| LogError::Io { path: partial.clone(), source })?;
         std::fs::rename(&partial, &path).map_err(|source| LogError::Io { path: path.clone(), source })?;
         Ok(path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The JSON messages a reader gets from a (possibly unfinished) MCAP file.
+    fn json_messages(path: &Path) -> Vec<serde_json::Value> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map_while(Result::ok)
+            .filter(|m| m.channel.message_encoding == "json")
+            .map(|m| serde_json::from_slice(&m.data).unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn a_flushed_partial_log_reads_back_up_to_the_flush() {
+        let dir = std::env::temp_dir().join(format!("alam-log-flush-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("train.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        let schema = serde_json::json!({"type": "object"});
+        for i in 0..3 {
+            log.log_json("/train/test", &schema, &serde_json::json!({ "iteration": i }), i as f64);
+        }
+        log.flush().unwrap();
+        log.log_json("/train/test", &schema, &serde_json::json!({ "iteration": 3 }), 3.0);
+        let mut partial = path.as_os_str().to_owned();
+        partial.push(".partial");
+        let seen = json_messages(Path::new(&partial));
+        assert_eq!(seen.len(), 3, "{seen:?}");
+        assert_eq!(seen[2]["iteration"], 2);
+        log.finish().unwrap();
+        assert_eq!(json_messages(&path).len(), 4);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

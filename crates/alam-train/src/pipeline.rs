@@ -366,6 +366,7 @@ fn ppo_stage<E: VecEnv + Stats>(
         );
         ctx.log.log_text(&line, false, now());
         ctx.progress.iteration(&IterationReport { stage, iteration: it, total, line, record: &record });
+        ctx.log.flush()?;
         if ctx.cfg.log.scene_every > 0 && it.is_multiple_of(ctx.cfg.log.scene_every) {
             scene(ctx, &runner)?;
         }
@@ -433,6 +434,7 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         );
         ctx.log.log_text(&line, false, now());
         ctx.progress.iteration(&IterationReport { stage, iteration: it, total, line, record: &record });
+        ctx.log.flush()?;
         let stopping = ctx.opts.stop.load(Ordering::SeqCst);
         if it < total && (it.is_multiple_of(a.save_every) || stopping) {
             trainer.save(&run.checkpoint(stage, it))?;
