@@ -3,8 +3,9 @@
 //! A half-space collider's bounding box is infinite, so the broad phase pairs it with every
 //! robot collider and the narrow phase recomputes all 13 of each robot's pairs every physics
 //! step, most of them trunks, thighs and calves well above the floor. A box's bounding box
-//! lets the broad phase drop those, but parry meets a capsule or a box on a box with GJK,
-//! slower than the half-space's closed form and the cost that dominates once robots fall.
+//! lets the broad phase drop those, but parry meets a capsule on a box with GJK and a box on
+//! a box by clipping, both slower than the half-space's closed form, and fallen robots lie on
+//! the floor with all of their colliders (measured: the box alone was no faster in training).
 //! [`GroundDispatcher`] keeps both: the ground collider is the box [`ground_shape`], and
 //! contacts against it are computed as against the half-space of its top face.
 
