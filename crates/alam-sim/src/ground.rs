@@ -187,25 +187,36 @@ mod tests {
     ) -> Vec<[f32; 7]> {
         let mut manifolds = Manifolds::new();
         let mut workspace = None;
-        let mut out = Vec::new();
-        if ground_first {
-            dispatcher
-                .contact_manifolds(&(ground_pose.inverse() * pose), ground, shape, 0.01, &mut manifolds, &mut workspace)
-                .unwrap();
-            for p in manifolds.iter().flat_map(|m| m.points.iter()) {
-                let (a, b) = (ground_pose * p.local_p1, pose * p.local_p2);
-                out.push([a.x, a.y, a.z, b.x, b.y, b.z, p.dist]);
-            }
+        let result = if ground_first {
+            dispatcher.contact_manifolds(
+                &(ground_pose.inverse() * pose),
+                ground,
+                shape,
+                0.01,
+                &mut manifolds,
+                &mut workspace,
+            )
         } else {
-            dispatcher
-                .contact_manifolds(&(pose.inverse() * ground_pose), shape, ground, 0.01, &mut manifolds, &mut workspace)
-                .unwrap();
-            for p in manifolds.iter().flat_map(|m| m.points.iter()) {
-                let (a, b) = (ground_pose * p.local_p2, pose * p.local_p1);
-                out.push([a.x, a.y, a.z, b.x, b.y, b.z, p.dist]);
-            }
-        }
-        out
+            dispatcher.contact_manifolds(
+                &(pose.inverse() * ground_pose),
+                shape,
+                ground,
+                0.01,
+                &mut manifolds,
+                &mut workspace,
+            )
+        };
+        result.unwrap();
+        manifolds
+            .iter()
+            .flat_map(|m| m.points.iter())
+            .map(|p| {
+                let (on_ground, on_shape) =
+                    if ground_first { (p.local_p1, p.local_p2) } else { (p.local_p2, p.local_p1) };
+                let (a, b) = (ground_pose * on_ground, pose * on_shape);
+                [a.x, a.y, a.z, b.x, b.y, b.z, p.dist]
+            })
+            .collect()
     }
 
     #[test]
