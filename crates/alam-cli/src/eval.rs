@@ -97,7 +97,8 @@ pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Re
     }
     cfg.validate().map_err(|e| anyhow::anyhow!("eval settings: {e}"))?;
     let policy = TrainedPolicy::new(&run)?;
-    let setup = EvalSetup::nominal(Arc::new(model), policy.task_config()?, a.threads);
+    crate::use_threads(a.threads)?;
+    let setup = EvalSetup::nominal(Arc::new(model), policy.task_config()?, None);
     let out = a.out.clone().unwrap_or_else(|| run.join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
     let exps = experiments(&a.experiment);

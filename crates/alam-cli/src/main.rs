@@ -64,6 +64,17 @@ fn load_model(urdf: Option<&PathBuf>) -> anyhow::Result<alam_robot::RobotModel> 
     }
 }
 
+/// Sizes rayon's global pool to `--threads`, so the envs (built with no pool of their own) and
+/// the policies' kernels share one worker per core.
+fn use_threads(threads: Option<usize>) -> anyhow::Result<()> {
+    let Some(n) = threads else { return Ok(()) };
+    anyhow::ensure!(n >= 1, "--threads must be ≥ 1, got 0");
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .with_context(|| format!("--threads {n}: cannot start the worker threads"))
+}
+
 /// `alam obs-layout`: the one declared layout of each policy input.
 fn print_obs_layouts(json: bool) -> anyhow::Result<()> {
     use alam_task::ObsLayout;

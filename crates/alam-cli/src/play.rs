@@ -170,13 +170,14 @@ const MAX_LOGGED_ENVS: usize = 16;
 pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     anyhow::ensure!(a.envs >= 1, "--envs must be ≥ 1, got {}", a.envs);
     anyhow::ensure!(a.seconds > 0.0 && a.seconds.is_finite(), "--seconds must be > 0, got {}", a.seconds);
+    crate::use_threads(a.threads)?;
     if let Some(run) = &a.run {
         return play_run(&a, run, model);
     }
     let cfg = SimConfig::nominal();
     let model = Arc::new(model);
     let mut sim =
-        BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+        BatchSim::new(model.clone(), cfg.clone(), a.envs, a.seed, None).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (log, names, logged) = open_scene(&a, &model)?;
     let policy_dt = (cfg.dt * cfg.decimation as f32) as f64;
     let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
@@ -255,7 +256,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     task_cfg.obs_noise = 0.0;
     task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
     let model = Arc::new(model);
-    let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, a.threads)?;
+    let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, None)?;
     if let Some([x, y, z]) = a.goal {
         for i in 0..a.envs {
             let start = task.sim().state(i).base_position;

@@ -28,7 +28,7 @@ pub struct EvalSetup {
 }
 
 impl EvalSetup {
-    /// Nominal envs of `task` for `model`, stepped on `threads` threads (None: all cores).
+    /// Nominal envs of `task` for `model`, stepped on a pool of `threads` workers (None: the caller's rayon pool).
     pub fn nominal(model: Arc<RobotModel>, mut task: TaskConfig, threads: Option<usize>) -> Self {
         task.obs_noise = 0.0;
         task.sim.randomization = RandomizationConfig::none();

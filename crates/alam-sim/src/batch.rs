@@ -73,7 +73,8 @@ pub struct BatchSim {
     groups: Vec<Group>,
     cfg: SimConfig,
     num_envs: usize,
-    pool: rayon::ThreadPool,
+    /// Its own pool, or None to run on the caller's (see [`BatchSim::install`]).
+    pool: Option<rayon::ThreadPool>,
     faults: u64,
 }
 
@@ -85,8 +86,19 @@ fn env_rng(seed: u64, index: usize) -> StdRng {
     StdRng::seed_from_u64(z ^ (z >> 31))
 }
 
+/// Runs `f` on `pool`, or on the caller's pool where there is none.
+fn on_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(pool) => pool.install(f),
+        None => f(),
+    }
+}
+
 impl BatchSim {
-    /// Builds `num_envs` envs, each reset with its own draw; `threads` = None uses all cores.
+    /// Builds `num_envs` envs, each reset with its own draw; stepped on a pool of its own of
+    /// `threads` workers, or with `threads` = None on the caller's rayon pool (the global one,
+    /// all cores, unless called inside `ThreadPool::install`), so a trainer that runs its
+    /// learner and its envs on one pool keeps one worker per core.
     pub fn new(
         model: Arc<RobotModel>,
         cfg: SimConfig,
@@ -98,13 +110,17 @@ impl BatchSim {
         if num_envs == 0 {
             return Err(SimError::Config("the number of envs must be ≥ 1".into()));
         }
-        let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|source| SimError::Threads { threads, source })?;
+        let pool = match threads {
+            Some(threads) => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|source| SimError::Threads { threads, source })?,
+            ),
+            None => None,
+        };
         let per = cfg.robots_per_world;
-        let groups = pool.install(|| {
+        let build = || {
             (0..num_envs.div_ceil(per))
                 .into_par_iter()
                 .map(|g| {
@@ -121,7 +137,8 @@ impl BatchSim {
                     group
                 })
                 .collect()
-        });
+        };
+        let groups = on_pool(&pool, build);
         Ok(Self { groups, cfg, num_envs, pool, faults: 0 })
     }
 
@@ -173,9 +190,9 @@ impl BatchSim {
         w.body_poses(r)
     }
 
-    /// The worker pool the batch steps on.
-    pub fn pool(&self) -> &rayon::ThreadPool {
-        &self.pool
+    /// Runs `f` on the pool the batch steps on (its own, or the caller's).
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        on_pool(&self.pool, f)
     }
 
     /// Env faults (non-finite physics) since the batch was built.
@@ -190,7 +207,7 @@ impl BatchSim {
         assert_eq!(targets.len(), self.num_envs, "one target vector per env");
         let cfg = &self.cfg;
         let per = cfg.robots_per_world;
-        self.pool.install(|| {
+        on_pool(&self.pool, || {
             self.groups.par_iter_mut().zip(targets.par_chunks(per)).for_each(|(group, targets)| {
                 for (r, t) in targets.iter().enumerate() {
                     group.world.set_targets(r, t);
@@ -204,14 +221,15 @@ impl BatchSim {
     /// Resets, in place, every env whose episode ended; returns how many were reset.
     pub fn reset_done(&mut self) -> usize {
         let cfg = &self.cfg;
-        self.pool
-            .install(|| self.groups.par_iter_mut().map(|group| group.reset(cfg, |env| env.outcome.is_done())).sum())
+        on_pool(&self.pool, || {
+            self.groups.par_iter_mut().map(|group| group.reset(cfg, |env| env.outcome.is_done())).sum()
+        })
     }
 
     /// Resets every env (a new episode for all).
     pub fn reset_all(&mut self) {
         let cfg = &self.cfg;
-        self.pool.install(|| {
+        on_pool(&self.pool, || {
             self.groups.par_iter_mut().for_each(|group| {
                 group.reset(cfg, |_| true);
             })

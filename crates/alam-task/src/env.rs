@@ -213,7 +213,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
     let dt = cfg.policy_dt();
     let n_terms = rewards.len();
     let StepOutput { reward, done, timeout, fell, terms } = out;
-    sim.pool().install(|| {
+    sim.install(|| {
         envs.par_iter_mut()
             .zip(reward.par_iter_mut())
             .zip(terms.par_chunks_mut(n_terms))
@@ -285,7 +285,7 @@ pub struct LocomotionTask {
 }
 
 impl LocomotionTask {
-    /// Builds `num_envs` envs.
+    /// Builds `num_envs` envs, stepped as [`BatchSim::new`] says for `threads`.
     pub fn new(
         model: Arc<RobotModel>,
         cfg: TaskConfig,
@@ -372,7 +372,7 @@ impl LocomotionTask {
         assert_eq!(privileged.len(), n * p, "privileged buffer");
         let Self { sim, envs, layout, privileged: priv_layout, cfg, q_init, .. } = self;
         let sim = &*sim;
-        sim.pool().install(|| {
+        sim.install(|| {
             envs.par_iter_mut().zip(obs.par_chunks_mut(d)).zip(privileged.par_chunks_mut(p)).enumerate().for_each(
                 |(i, ((e, o), po))| {
                     let s = sim.state(i);
@@ -397,7 +397,7 @@ impl LocomotionTask {
         let Self { sim, envs, cfg, kinematics, q_init, targets, rewards, out, .. } = self;
         let dt = cfg.policy_dt();
         // 1. Actions → targets (the manipulation leg follows its script).
-        sim.pool().install(|| {
+        sim.install(|| {
             envs.par_iter_mut().zip(targets.par_iter_mut()).zip(actions.par_chunks(NUM_JOINTS)).for_each(
                 |((e, t), a)| {
                     let masked = select_locomotion_action(a, &e.legs);
@@ -505,7 +505,7 @@ pub struct ManipulationTask {
 }
 
 impl ManipulationTask {
-    /// Builds `num_envs` envs, each with a first goal.
+    /// Builds `num_envs` envs, each with a first goal, stepped as [`BatchSim::new`] says for `threads`.
     pub fn new(
         model: Arc<RobotModel>,
         cfg: TaskConfig,
@@ -641,7 +641,7 @@ impl ManipulationTask {
         assert_eq!(obs.len(), self.envs.len() * d, "observation buffer");
         let Self { sim, envs, layout, cfg, q_init, kinematics, .. } = self;
         let sim = &*sim;
-        sim.pool().install(|| {
+        sim.install(|| {
             envs.par_iter_mut().zip(obs.par_chunks_mut(d)).enumerate().for_each(|(i, (e, o))| {
                 let s = sim.state(i);
                 let (g, gp) = goal_in_base(e, s, kinematics);
@@ -669,7 +669,7 @@ impl ManipulationTask {
         assert_eq!(loco_obs.len(), n * d, "locomotion observation buffer");
         let Self { sim, envs, loco_layout, cfg, q_init, zero_base_command, .. } = self;
         let (sim, zero_base_command) = (&*sim, *zero_base_command);
-        sim.pool().install(|| {
+        sim.install(|| {
             envs.par_iter_mut()
                 .zip(a_mc.par_chunks(MANIPULATION_ACTIONS))
                 .zip(loco_obs.par_chunks_mut(d))

@@ -74,6 +74,14 @@ pub enum TrainError {
     /// An earlier stage's result is missing.
     #[error("{0}")]
     Missing(String),
+    /// The worker pool could not be started.
+    #[error("cannot start {threads} worker threads: {source}")]
+    Threads {
+        /// Requested thread count.
+        threads: usize,
+        /// The cause.
+        source: rayon::ThreadPoolBuildError,
+    },
 }
 
 /// How to run.
@@ -81,7 +89,7 @@ pub enum TrainError {
 pub struct TrainOptions {
     /// The run folder (prepared: it holds the resolved config).
     pub run: RunDir,
-    /// Worker threads (None: all cores).
+    /// Worker threads of the one pool that steps the envs and runs the learner (None: all cores).
     pub threads: Option<usize>,
     /// Run only this stage, with the earlier stages' final checkpoints from this run folder.
     pub only: Option<(Stage, PathBuf)>,
@@ -190,7 +198,7 @@ struct Context<'a> {
     cfg: &'a TrainConfig,
     opts: &'a TrainOptions,
     log: McapLog,
-    progress: &'a mut dyn Progress,
+    progress: &'a mut (dyn Progress + Send),
     names: Vec<String>,
 }
 
@@ -218,11 +226,28 @@ impl Context<'_> {
 }
 
 /// Runs the stages of `cfg` into the prepared run folder of `opts`.
+///
+/// Envs and learner share one pool of `opts.threads` workers: two pools (one stepping the envs,
+/// rayon's global one for burn's kernels) would put four busy-waiting threads on two cores.
 pub fn train(
     model: Arc<RobotModel>,
     cfg: &TrainConfig,
     opts: &TrainOptions,
-    progress: &mut dyn Progress,
+    progress: &mut (dyn Progress + Send),
+) -> Result<TrainOutcome, TrainError> {
+    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|source| TrainError::Threads { threads, source })?;
+    pool.install(|| train_on_current_pool(model, cfg, opts, progress))
+}
+
+fn train_on_current_pool(
+    model: Arc<RobotModel>,
+    cfg: &TrainConfig,
+    opts: &TrainOptions,
+    progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
     let run = &opts.run;
     let log = McapLog::create(&run.next_log_path())?;
@@ -272,11 +297,14 @@ fn source_run(ctx: &Context) -> RunDir {
     }
 }
 
+/// The envs' thread count: none of their own, they step on the pool [`train`] installed.
+const POOL: Option<usize> = None;
+
 fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
-    let (model, cfg, threads) = (ctx.model.clone(), ctx.cfg, ctx.opts.threads);
+    let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let s = &cfg.locomotion;
     let make = |seed: u64| -> Result<LocomotionEnv, TrainError> {
-        Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, threads)?))
+        Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
         let mut task_cfg = cfg.task.clone();
@@ -293,10 +321,10 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let src = source_run(ctx);
     let loco = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
     let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
-    let (model, cfg, threads) = (ctx.model.clone(), ctx.cfg, ctx.opts.threads);
+    let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let s = &cfg.manipulation;
     let make = |seed: u64| -> Result<ManipulationEnv, TrainError> {
-        let task = ManipulationTask::new(model.clone(), cfg.task.clone(), s.envs, seed, threads)?;
+        let task = ManipulationTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?;
         Ok(ManipulationEnv::new(task, Student::from_checkpoints(&loco, &adapt, s.envs)?))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
@@ -388,10 +416,10 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let stage = Stage::Adaptation;
     let src = source_run(ctx);
     let teacher_dir = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
-    let (model, cfg, threads, run) = (ctx.model.clone(), ctx.cfg, ctx.opts.threads, ctx.opts.run.clone());
+    let (model, cfg, run) = (ctx.model.clone(), ctx.cfg, ctx.opts.run.clone());
     let a = &cfg.adaptation;
     let make = |seed: u64| -> Result<LocomotionEnv, TrainError> {
-        Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), a.envs, seed, threads)?))
+        Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), a.envs, seed, POOL)?))
     };
     let device = Device::flex().autodiff();
     let mut teacher = Runner::from_checkpoint(&teacher_dir, a.envs, device.clone())?;

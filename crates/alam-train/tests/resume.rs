@@ -1,4 +1,5 @@
-//! A run stopped at a checkpoint and resumed ends bit-identical to an uninterrupted run.
+//! A run stopped at a checkpoint and resumed ends bit-identical to an uninterrupted run, and
+//! a run's result does not depend on its thread count.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -38,6 +39,9 @@ fn run_dir(name: &str) -> RunDir {
 fn options(run: &RunDir, stop: Arc<AtomicBool>) -> TrainOptions {
     TrainOptions { run: run.clone(), threads: Some(2), only: None, stop }
 }
+
+struct Quiet;
+impl Progress for Quiet {}
 
 fn text(run: &RunDir, stage: Stage, file: &str) -> String {
     std::fs::read_to_string(run.final_checkpoint(stage).join(file)).unwrap()
@@ -95,4 +99,21 @@ fn resume_from_a_checkpoint_equals_the_uninterrupted_run() {
     }
     // Each invocation wrote its own log part.
     assert!(resumed.path.join("train.mcap").is_file() && resumed.path.join("train.3.mcap").is_file());
+}
+
+#[test]
+fn locomotion_on_one_thread_equals_locomotion_on_two() {
+    let cfg = smoke();
+    let model = Arc::new(alam_robot::RobotModel::go1());
+    let runs = [1, 2].map(|threads| {
+        let run = run_dir(&format!("threads-{threads}"));
+        run.prepare_fresh(&cfg, false).unwrap();
+        let only = Some((Stage::Locomotion, run.path.clone()));
+        let opts = TrainOptions { run: run.clone(), threads: Some(threads), only, stop: Arc::default() };
+        assert_eq!(train(model.clone(), &cfg, &opts, &mut Quiet).unwrap(), TrainOutcome::Finished);
+        run
+    });
+    let stage = Stage::Locomotion;
+    assert_eq!(outputs(&runs[0], stage), outputs(&runs[1], stage), "weights");
+    assert_eq!(text(&runs[0], stage, "state.json"), text(&runs[1], stage, "state.json"), "state");
 }
