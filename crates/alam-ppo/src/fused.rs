@@ -13,6 +13,8 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::FlexTensor;
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 /// The extension: ELU (α = 1) and its backward from the output.
@@ -38,6 +40,44 @@ pub fn elu_composed<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 
 /// Elements per parallel task.
 const CHUNK: usize = 1 << 14;
+
+/// Runs the block compiled for AVX-512 (16 lanes) or AVX2 + FMA (8) where the CPU has them,
+/// else for the baseline (SSE2, 4): the binary stays portable and the element-wise passes
+/// (the ELU's `exp` above all) run as wide as the machine. Each branch gets its own copy of the
+/// block, called from one place, so it is inlined into the function compiled for its features.
+/// Rust never contracts a multiply and an add into an FMA, so every branch gives the same bits.
+macro_rules! wide {
+    ($body:block) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the features `on_avx512` is compiled for.
+                unsafe { on_avx512(|| $body) }
+            } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: as above, for `on_avx2`.
+                unsafe { on_avx2(|| $body) }
+            } else {
+                $body
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $body
+        }
+    }};
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn on_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn on_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
 
 /// eˣ for x ≤ 0 (clamped at −87, where it is below f32's normal range): 2ᵏ·eʳ with a
 /// degree-6 polynomial on |r| ≤ ln2/2; relative error < 2e-7; branch-free so loops over it
@@ -78,15 +118,19 @@ fn map2(a: &FlexTensor, b: Option<&FlexTensor>, f: impl Fn(f32, f32) -> f32 + Sy
         Some(xb) => {
             assert_eq!(xa.len(), xb.len(), "the fused ELU backward needs equal shapes");
             dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).zip(xb.par_chunks(CHUNK)).for_each(|((o, a), b)| {
-                for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                    o.write(f(a, b));
-                }
+                wide!({
+                    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                        o.write(f(a, b));
+                    }
+                })
             })
         }
         None => dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).for_each(|(o, a)| {
-            for (o, &a) in o.iter_mut().zip(a) {
-                o.write(f(a, 0.0));
-            }
+            wide!({
+                for (o, &a) in o.iter_mut().zip(a) {
+                    o.write(f(a, 0.0));
+                }
+            })
         }),
     }
     // SAFETY: the loops above wrote every one of the first `xa.len()` elements.
@@ -170,8 +214,10 @@ pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool) -> Tensor<2> {
     ))
 }
 
-/// Rows per parallel task of the row-wise passes.
-const ROW_CHUNK: usize = 64;
+/// Rows per parallel task of the row-wise passes: a block of activations (256 × 256 floats is
+/// 256 KiB) stays in a core's L2 cache between the matrix multiply that writes it and the
+/// pass that adds the bias and applies the ELU.
+const ROW_BLOCK: usize = 256;
 
 fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
     let (t, shape) = contiguous_f32(t);
@@ -179,15 +225,21 @@ fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
     (t, shape[0], shape[1])
 }
 
-/// `lhs·rhs` (or with either transposed) written into a new, uninitialised `[m, n]` buffer.
+/// `lhs·rhs` (or with either transposed) written into `out`, `[m, n]`, uninitialised on entry.
 /// `lhs` is `[m, k]` (`[k, m]` when `lhs_t`), `rhs` `[k, n]` (`[n, k]` when `rhs_t`).
-fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize, n: usize) -> Vec<f32> {
-    assert!(lhs.len() == m * k && rhs.len() == k * n, "matmul operand sizes");
+#[allow(clippy::too_many_arguments)]
+fn gemm_into(
+    out: &mut [MaybeUninit<f32>],
+    lhs: &[f32],
+    lhs_t: bool,
+    rhs: &[f32],
+    rhs_t: bool,
+    (m, k, n): (usize, usize, usize),
+    parallelism: gemm::Parallelism,
+) {
+    assert!(lhs.len() == m * k && rhs.len() == k * n && out.len() == m * n, "matmul operand sizes");
     let (lhs_cs, lhs_rs) = if lhs_t { (m as isize, 1) } else { (1, k as isize) };
     let (rhs_cs, rhs_rs) = if rhs_t { (k as isize, 1) } else { (1, n as isize) };
-    // As Flex: below this many multiply-adds threads cost more than they save.
-    let parallelism = if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
-    let mut out: Vec<f32> = Vec::with_capacity(m * n);
     // SAFETY: the pointers and strides describe the checked slices; with `read_dst` false gemm
     // only writes `out`, every one of its `m·n` elements.
     unsafe {
@@ -195,7 +247,7 @@ fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize
             m,
             n,
             k,
-            out.as_mut_ptr(),
+            out.as_mut_ptr().cast::<f32>(),
             1,
             n as isize,
             false,
@@ -212,8 +264,17 @@ fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize
             false,
             parallelism,
         );
-        out.set_len(m * n);
     }
+}
+
+/// `lhs·rhs` (or with either transposed, as [`gemm_into`]) into a new `[m, n]` buffer.
+fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize, n: usize) -> Vec<f32> {
+    // As Flex: below this many multiply-adds threads cost more than they save.
+    let parallelism = if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+    let mut out: Vec<f32> = Vec::with_capacity(m * n);
+    gemm_into(&mut out.spare_capacity_mut()[..m * n], lhs, lhs_t, rhs, rhs_t, (m, k, n), parallelism);
+    // SAFETY: gemm wrote all `m·n` elements.
+    unsafe { out.set_len(m * n) };
     out
 }
 
@@ -234,16 +295,28 @@ impl FusedLinear for Flex {
         assert_eq!(k, kw, "linear: input width {k} against weight rows {kw}");
         let bias = b.as_slice::<f32>().expect("contiguous f32");
         assert_eq!(bias.len(), n, "linear: bias length");
-        let mut y = matmul(x.as_slice().expect("f32"), false, w.as_slice().expect("f32"), false, m, k, n);
-        y.par_chunks_mut(ROW_CHUNK * n).for_each(|rows| {
-            for row in rows.chunks_exact_mut(n) {
-                if elu {
-                    row.iter_mut().zip(bias).for_each(|(y, &b)| *y = elu_scalar(*y + b));
-                } else {
-                    row.iter_mut().zip(bias).for_each(|(y, &b)| *y += b);
-                }
-            }
-        });
+        let (xs, ws) = (x.as_slice::<f32>().expect("f32"), w.as_slice::<f32>().expect("f32"));
+        let mut y: Vec<f32> = Vec::with_capacity(m * n);
+        // Each block of rows: its product, then the bias and ELU while it is still in cache.
+        y.spare_capacity_mut()[..m * n].par_chunks_mut(ROW_BLOCK * n).zip(xs.par_chunks(ROW_BLOCK * k)).for_each(
+            |(yb, xb)| {
+                let rows = xb.len() / k;
+                gemm_into(yb, xb, false, ws, false, (rows, k, n), gemm::Parallelism::None);
+                // SAFETY: gemm initialised the block.
+                let yb = unsafe { &mut *(yb as *mut [MaybeUninit<f32>] as *mut [f32]) };
+                wide!({
+                    for row in yb.chunks_exact_mut(n) {
+                        if elu {
+                            row.iter_mut().zip(bias).for_each(|(y, &b)| *y = elu_scalar(*y + b));
+                        } else {
+                            row.iter_mut().zip(bias).for_each(|(y, &b)| *y += b);
+                        }
+                    }
+                })
+            },
+        );
+        // SAFETY: the blocks cover all `m·n` elements.
+        unsafe { y.set_len(m * n) };
         tensor(y, &[m, n])
     }
 
@@ -254,31 +327,55 @@ impl FusedLinear for Flex {
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let (g, m, n) = matrix(&grad);
         let gs = g.as_slice::<f32>().expect("f32");
-        let (dz, src) = if elu {
+        let y = elu.then(|| {
             let (y, my, ny) = matrix(&y);
             assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
-            let dz = map2(&g, Some(&y), |g, y| if y > 0.0 { g } else { g * (y + 1.0) });
-            (dz.clone(), Some(dz))
-        } else {
-            (g.clone(), None)
-        };
-        let dzs = src.as_ref().map_or(gs, |t| t.as_slice::<f32>().expect("f32"));
-        // Column sums over fixed row blocks, added in block order: the same result for any
-        // thread count.
-        let partial: Vec<Vec<f32>> = dzs
-            .par_chunks(ROW_CHUNK * n)
-            .map(|rows| {
-                let mut s = vec![0.0f32; n];
-                for row in rows.chunks_exact(n) {
-                    s.iter_mut().zip(row).for_each(|(s, &v)| *s += v);
+            y
+        });
+        let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
+        // One pass per block of rows: dz = grad·ELU′ (from the output: 1 above zero, y + 1
+        // below) and the block's column sums. The sums are added in block order: the same bias
+        // gradient for any thread count.
+        let mut dz_buf: Vec<f32> = if elu { Vec::with_capacity(m * n) } else { Vec::new() };
+        let block_sums = |gb: &[f32], yb: Option<&[f32]>, mut dzb: Option<&mut [MaybeUninit<f32>]>| {
+            let mut sums = vec![0.0f32; n];
+            wide!({
+                for (r, g_row) in gb.chunks_exact(n).enumerate() {
+                    match (yb, dzb.as_deref_mut()) {
+                        (Some(yb), Some(dzb)) => {
+                            let (y_row, dz_row) = (&yb[r * n..(r + 1) * n], &mut dzb[r * n..(r + 1) * n]);
+                            for (((s, d), &g), &y) in sums.iter_mut().zip(dz_row).zip(g_row).zip(y_row) {
+                                let v = if y > 0.0 { g } else { g * (y + 1.0) };
+                                d.write(v);
+                                *s += v;
+                            }
+                        }
+                        _ => sums.iter_mut().zip(g_row).for_each(|(s, &g)| *s += g),
+                    }
                 }
-                s
-            })
-            .collect();
+            });
+            sums
+        };
+        let partial: Vec<Vec<f32>> = match ys {
+            Some(ys) => dz_buf.spare_capacity_mut()[..m * n]
+                .par_chunks_mut(ROW_BLOCK * n)
+                .zip(gs.par_chunks(ROW_BLOCK * n))
+                .zip(ys.par_chunks(ROW_BLOCK * n))
+                .map(|((dzb, gb), yb)| block_sums(gb, Some(yb), Some(dzb)))
+                .collect(),
+            None => gs.par_chunks(ROW_BLOCK * n).map(|gb| block_sums(gb, None, None)).collect(),
+        };
         let mut db = vec![0.0f32; n];
         for p in &partial {
             db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
         }
+        let dz = if elu {
+            // SAFETY: the blocks wrote all `m·n` elements.
+            unsafe { dz_buf.set_len(m * n) };
+            tensor(dz_buf, &[m, n])
+        } else {
+            g
+        };
         (dz, tensor(db, &[n]))
     }
 
