@@ -5,6 +5,8 @@
 //! [`crate::modules::elu`] is the only caller; tests hold it to [`elu_composed`] for equal
 //! values and gradients.
 
+use std::mem::MaybeUninit;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -13,8 +15,6 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::FlexTensor;
-use std::mem::MaybeUninit;
-
 use rayon::prelude::*;
 
 /// The extension: ELU (α = 1) and its backward from the output.
@@ -337,21 +337,22 @@ impl FusedLinear for Flex {
         // below) and the block's column sums. The sums are added in block order: the same bias
         // gradient for any thread count.
         let mut dz_buf: Vec<f32> = if elu { Vec::with_capacity(m * n) } else { Vec::new() };
-        let block_sums = |gb: &[f32], yb: Option<&[f32]>, mut dzb: Option<&mut [MaybeUninit<f32>]>| {
+        let block_sums = |gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>| {
             let mut sums = vec![0.0f32; n];
             wide!({
-                for (r, g_row) in gb.chunks_exact(n).enumerate() {
-                    match (yb, dzb.as_deref_mut()) {
-                        (Some(yb), Some(dzb)) => {
-                            let (y_row, dz_row) = (&yb[r * n..(r + 1) * n], &mut dzb[r * n..(r + 1) * n]);
+                match elu_out {
+                    Some((yb, dzb)) => {
+                        for ((g_row, y_row), dz_row) in
+                            gb.chunks_exact(n).zip(yb.chunks_exact(n)).zip(dzb.chunks_exact_mut(n))
+                        {
                             for (((s, d), &g), &y) in sums.iter_mut().zip(dz_row).zip(g_row).zip(y_row) {
                                 let v = if y > 0.0 { g } else { g * (y + 1.0) };
                                 d.write(v);
                                 *s += v;
                             }
                         }
-                        _ => sums.iter_mut().zip(g_row).for_each(|(s, &g)| *s += g),
                     }
+                    None => gb.chunks_exact(n).for_each(|g_row| sums.iter_mut().zip(g_row).for_each(|(s, &g)| *s += g)),
                 }
             });
             sums
@@ -361,9 +362,9 @@ impl FusedLinear for Flex {
                 .par_chunks_mut(ROW_BLOCK * n)
                 .zip(gs.par_chunks(ROW_BLOCK * n))
                 .zip(ys.par_chunks(ROW_BLOCK * n))
-                .map(|((dzb, gb), yb)| block_sums(gb, Some(yb), Some(dzb)))
+                .map(|((dzb, gb), yb)| block_sums(gb, Some((yb, dzb))))
                 .collect(),
-            None => gs.par_chunks(ROW_BLOCK * n).map(|gb| block_sums(gb, None, None)).collect(),
+            None => gs.par_chunks(ROW_BLOCK * n).map(|gb| block_sums(gb, None)).collect(),
         };
         let mut db = vec![0.0f32; n];
         for p in &partial {
