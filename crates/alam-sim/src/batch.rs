@@ -86,6 +86,12 @@ fn env_rng(seed: u64, index: usize) -> StdRng {
     StdRng::seed_from_u64(z ^ (z >> 31))
 }
 
+/// A rayon pool of `threads` workers (None: one per core).
+pub fn worker_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, SimError> {
+    let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|source| SimError::Threads { threads, source })
+}
+
 /// Runs `f` on `pool`, or on the caller's pool where there is none.
 fn on_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
     match pool {
@@ -110,15 +116,7 @@ impl BatchSim {
         if num_envs == 0 {
             return Err(SimError::Config("the number of envs must be ≥ 1".into()));
         }
-        let pool = match threads {
-            Some(threads) => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .map_err(|source| SimError::Threads { threads, source })?,
-            ),
-            None => None,
-        };
+        let pool = threads.map(|n| worker_pool(Some(n))).transpose()?;
         let per = cfg.robots_per_world;
         let build = || {
             (0..num_envs.div_ceil(per))

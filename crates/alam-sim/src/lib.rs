@@ -9,7 +9,7 @@ mod ground;
 mod state;
 mod world;
 
-pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env};
+pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env, worker_pool};
 pub use config::{NOMINAL_FRICTION, RandomizationConfig, ResetConfig, SimConfig};
 pub use state::{BodyContacts, RobotState, center_of_pressure};
 pub use world::{CONTACT_FORCE_THRESHOLD, DomainParams, Go1World, NUM_BODIES};

@@ -74,14 +74,6 @@ pub enum TrainError {
     /// An earlier stage's result is missing.
     #[error("{0}")]
     Missing(String),
-    /// The worker pool could not be started.
-    #[error("cannot start {threads} worker threads: {source}")]
-    Threads {
-        /// Requested thread count.
-        threads: usize,
-        /// The cause.
-        source: rayon::ThreadPoolBuildError,
-    },
 }
 
 /// How to run.
@@ -235,11 +227,7 @@ pub fn train(
     opts: &TrainOptions,
     progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
-    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|source| TrainError::Threads { threads, source })?;
+    let pool = alam_sim::worker_pool(opts.threads).map_err(TaskError::from)?;
     pool.install(|| train_on_current_pool(model, cfg, opts, progress))
 }
 
