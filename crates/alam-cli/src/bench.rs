@@ -3,6 +3,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use alam_ppo::fused::Matmul;
 use alam_robot::RobotModel;
 use alam_sim::{BatchSim, SimConfig};
 use clap::{Args, Subcommand};
@@ -28,9 +29,23 @@ pub struct LearnerBenchArgs {
     /// default; the default config's are 256,128,64).
     #[arg(long, value_delimiter = ',')]
     hidden: Option<Vec<usize>>,
+    /// The update's matrix products: f32, bf16 (Intel AMX) or auto.
+    #[arg(long, value_enum, default_value_t = MatmulArg::F32)]
+    matmul: MatmulArg,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+/// `--matmul`'s values: [`alam_ppo::fused::Matmul`]'s.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum MatmulArg {
+    /// f32 operands and sums.
+    F32,
+    /// bf16 operands, f32 sums, on AMX.
+    Bf16,
+    /// bf16 where the CPU has AMX-BF16.
+    Auto,
 }
 
 fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
@@ -43,12 +58,19 @@ fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
         cfg.network.actor_hidden = hidden.clone();
         cfg.network.critic_hidden = hidden;
     }
+    cfg.matmul = match a.matmul {
+        MatmulArg::F32 => Matmul::F32,
+        MatmulArg::Bf16 => Matmul::Bf16,
+        MatmulArg::Auto => Matmul::Auto,
+    };
+    cfg.matmul.check("--matmul").map_err(|e| anyhow::anyhow!(e))?;
     let device = burn::tensor::Device::flex().autodiff();
     let r = alam_ppo::bench::bench_learner(&cfg, obs, alam_robot::NUM_JOINTS, &a.mini_batch, 4096, a.repeats, device);
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("learner: PPO update on the Flex CPU backend ({}), median of {}", r.network, a.repeats);
+        let products = if cfg.matmul.uses_bf16() { "bf16 products on AMX" } else { "f32 products" };
+        println!("learner: PPO update on the Flex CPU backend ({}, {products}), median of {}", r.network, a.repeats);
         println!("{:>10} {:>12} {:>8} {:>9} {:>10}", "mini-batch", "samples/s", "forward", "backward", "optimizer");
         for u in &r.updates {
             println!(

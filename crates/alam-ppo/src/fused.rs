@@ -5,6 +5,7 @@
 //! [`crate::modules::elu`] is the only caller; tests hold it to [`elu_composed`] for equal
 //! values and gradients.
 
+use std::cell::Cell;
 use std::mem::MaybeUninit;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -16,6 +17,9 @@ use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::amx;
 
 /// The extension: ELU (α = 1) and its backward from the output.
 #[backend_extension(Flex, Autodiff)]
@@ -178,6 +182,59 @@ impl<B: Backend + FusedElu, C: CheckpointStrategy> FusedElu for Autodiff<B, C> {
     }
 }
 
+/// What the fused linear layers' matrix products compute in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Matmul {
+    /// f32 operands and sums (gemm's AVX-512 / AVX2 kernels).
+    #[default]
+    F32,
+    /// Operands rounded to bf16, f32 sums, on Intel AMX (mixed precision); needs AMX-BF16.
+    Bf16,
+    /// bf16 where the CPU has AMX-BF16, f32 elsewhere.
+    Auto,
+}
+
+impl Matmul {
+    /// Whether products run in bf16 on this CPU (`Bf16` without AMX-BF16 runs in f32: callers
+    /// refuse that setting first, with [`Matmul::check`]).
+    pub fn uses_bf16(self) -> bool {
+        self != Matmul::F32 && amx::available()
+    }
+
+    /// An error naming `key` where `Bf16` is asked of a CPU without AMX-BF16.
+    pub fn check(self, key: &str) -> Result<(), String> {
+        if self == Matmul::Bf16 && !amx::available() {
+            return Err(format!(
+                "{key} = \"bf16\" needs a CPU with AMX-BF16 (Intel Xeon 4th generation or later), which this one is not; use \"auto\" or \"f32\""
+            ));
+        }
+        Ok(())
+    }
+}
+
+thread_local! {
+    /// Whether this thread's fused linear layers multiply in bf16.
+    static BF16_PRODUCTS: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with the fused linear layers called from this thread multiplying as `matmul` says
+/// (the setting is read where a layer's forward or backward starts, on the calling thread).
+pub fn with_matmul<R>(matmul: Matmul, f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            BF16_PRODUCTS.set(self.0);
+        }
+    }
+    let _restore = Restore(BF16_PRODUCTS.replace(matmul.uses_bf16()));
+    f()
+}
+
+fn bf16_products() -> bool {
+    BF16_PRODUCTS.get()
+}
+
 /// The extension: a linear layer y = x·W + b, optionally followed by ELU, with its backward.
 ///
 /// On Flex, burn's `linear` is a matmul into a zero-filled buffer that is then copied to align
@@ -268,12 +325,19 @@ fn gemm_into(
 }
 
 /// `lhs·rhs` (or with either transposed, as [`gemm_into`]) into a new `[m, n]` buffer.
+/// In bf16 on AMX when this thread's products are ([`with_matmul`]).
 fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize, n: usize) -> Vec<f32> {
-    // As Flex: below this many multiply-adds threads cost more than they save.
-    let parallelism = if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
     let mut out: Vec<f32> = Vec::with_capacity(m * n);
-    gemm_into(&mut out.spare_capacity_mut()[..m * n], lhs, lhs_t, rhs, rhs_t, (m, k, n), parallelism);
-    // SAFETY: gemm wrote all `m·n` elements.
+    let dst = &mut out.spare_capacity_mut()[..m * n];
+    if bf16_products() {
+        amx::matmul(dst, lhs, lhs_t, m, &amx::PackedRhs::new(rhs, rhs_t, k, n), ROW_BLOCK);
+    } else {
+        // As Flex: below this many multiply-adds threads cost more than they save.
+        let parallelism =
+            if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+        gemm_into(dst, lhs, lhs_t, rhs, rhs_t, (m, k, n), parallelism);
+    }
+    // SAFETY: the product wrote all `m·n` elements.
     unsafe { out.set_len(m * n) };
     out
 }
@@ -296,13 +360,17 @@ impl FusedLinear for Flex {
         let bias = b.as_slice::<f32>().expect("contiguous f32");
         assert_eq!(bias.len(), n, "linear: bias length");
         let (xs, ws) = (x.as_slice::<f32>().expect("f32"), w.as_slice::<f32>().expect("f32"));
+        let packed = bf16_products().then(|| amx::PackedRhs::new(ws, false, k, n));
         let mut y: Vec<f32> = Vec::with_capacity(m * n);
         // Each block of rows: its product, then the bias and ELU while it is still in cache.
         y.spare_capacity_mut()[..m * n].par_chunks_mut(ROW_BLOCK * n).zip(xs.par_chunks(ROW_BLOCK * k)).for_each(
             |(yb, xb)| {
                 let rows = xb.len() / k;
-                gemm_into(yb, xb, false, ws, false, (rows, k, n), gemm::Parallelism::None);
-                // SAFETY: gemm initialised the block.
+                match &packed {
+                    Some(w) => amx::matmul_rows(yb, xb, false, rows, w, 0..rows),
+                    None => gemm_into(yb, xb, false, ws, false, (rows, k, n), gemm::Parallelism::None),
+                }
+                // SAFETY: the product initialised the block.
                 let yb = unsafe { &mut *(yb as *mut [MaybeUninit<f32>] as *mut [f32]) };
                 wide!({
                     for row in yb.chunks_exact_mut(n) {
@@ -391,6 +459,10 @@ impl FusedLinear for Flex {
         let (x, m, k) = matrix(&x);
         let (dz, mz, n) = matrix(&dz);
         assert_eq!(m, mz, "linear backward: input rows against gradient rows");
+        if bf16_products() {
+            let (xs, dzs) = (x.as_slice().expect("f32"), dz.as_slice().expect("f32"));
+            return tensor(amx::weight_gradient(xs, dzs, m, k, n), &[k, n]);
+        }
         tensor(matmul(x.as_slice().expect("f32"), true, dz.as_slice().expect("f32"), false, k, m, n), &[k, n])
     }
 }

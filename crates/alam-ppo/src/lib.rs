@@ -1,6 +1,7 @@
 //! PPO for alam, in burn: trains any [`VecEnv`]; it never sees the robot.
 
 pub mod adaptation;
+pub mod amx;
 pub mod bench;
 pub mod block_cache;
 pub mod checkpoint;

@@ -6,6 +6,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use crate::fused::{Matmul, with_matmul};
 use crate::modules::{ActorCritic, NetworkConfig};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
@@ -38,6 +39,10 @@ pub struct PpoConfig {
     pub lr_bounds: [f64; 2],
     /// Global gradient-norm clip.
     pub max_grad_norm: f32,
+    /// The update's matrix products: `f32`, `bf16` (bf16 operands and f32 sums on Intel AMX, as
+    /// mixed-precision training on GPUs) or `auto` (bf16 where the CPU has AMX-BF16). Acting
+    /// and evaluation always multiply in f32.
+    pub matmul: Matmul,
     /// Networks.
     pub network: NetworkConfig,
 }
@@ -57,6 +62,7 @@ impl Default for PpoConfig {
             desired_kl: 0.01,
             lr_bounds: [1e-5, 1e-2],
             max_grad_norm: 1.0,
+            matmul: Matmul::F32,
             network: NetworkConfig::default(),
         }
     }
@@ -305,6 +311,10 @@ impl Ppo {
 
     /// The PPO update over a rollout whose returns and advantages are computed.
     pub fn update(&mut self, ro: &Rollout) -> UpdateStats {
+        with_matmul(self.cfg.matmul, || self.update_with_current_products(ro))
+    }
+
+    fn update_with_current_products(&mut self, ro: &Rollout) -> UpdateStats {
         let n = ro.len();
         let batch = n / self.cfg.mini_batches.max(1);
         let (d, pd, a) = (self.obs, self.privileged, self.actions);

@@ -1,6 +1,7 @@
 //! The learner: masked actions get exactly zero gradient, resume is exact, and PPO learns the
 //! Pendulum swing-up.
 
+use alam_ppo::fused::{Matmul, with_matmul};
 use alam_ppo::modules::NetworkConfig;
 use alam_ppo::pendulum::Pendulum;
 use alam_ppo::ppo::masked_log_prob;
@@ -246,19 +247,74 @@ fn the_fused_linear_layer_gives_the_same_bits_on_one_or_two_threads() {
     let mut rng = alam_ppo::rng::LearnerRng::new(9);
     let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
     let (xs, ws, bs) = (draw(rows * input), draw(input * output), draw(output));
-    let run = || {
+    let run = |matmul| {
         let data = |v: &Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v.clone(), shape);
         let x = Tensor::<2>::from_data(data(&xs, vec![rows, input]), &device).require_grad();
         let layer = burn::nn::Linear {
             weight: burn::module::Param::from_tensor(Tensor::from_data(data(&ws, vec![input, output]), &device)),
             bias: Some(burn::module::Param::from_tensor(Tensor::from_data(data(&bs, vec![output]), &device))),
         };
-        let y = linear(x.clone(), &layer, true);
-        let grads = y.clone().square().sum().backward();
-        let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
-        let gb = layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
-        [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
+        with_matmul(matmul, || {
+            let y = linear(x.clone(), &layer, true);
+            let grads = y.clone().square().sum().backward();
+            let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+            let gb = layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+            [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
+        })
     };
-    let on = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(run);
-    assert!(on(1) == on(2), "the fused linear layer depends on the thread count");
+    for matmul in [Matmul::F32, Matmul::Auto] {
+        let on =
+            |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(matmul));
+        assert!(on(1) == on(2), "the fused linear layer ({matmul:?} products) depends on the thread count");
+    }
+}
+
+#[test]
+fn the_fused_linear_layer_in_bf16_is_burns_linear_of_the_bf16_operands() {
+    use alam_ppo::amx::{available, bf16_value};
+    use alam_ppo::fused::linear;
+    if !available() {
+        eprintln!("skipped: this CPU has no AMX-BF16");
+        return;
+    }
+    let device = device();
+    let mut rng = alam_ppo::rng::LearnerRng::new(11);
+    // Past a row block, past the weight gradient's row blocks, neither a multiple of them; the
+    // output both narrower and wider than the input (the weight gradient transposes the narrower).
+    for (rows, input, output) in [(700, 77, 45), (530, 40, 96)] {
+        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
+        let (xs, ws, bs, cs) = (draw(rows * input), draw(input * output), draw(output), draw(rows * output));
+        // Without an ELU the output gradient is `c` itself, so every product's operands are
+        // inputs of the test: burn's f32 linear of their bf16 values is what bf16 must give.
+        let run = |matmul: Matmul, round: bool| {
+            let r = |v: &Vec<f32>| -> Vec<f32> { v.iter().map(|&x| if round { bf16_value(x) } else { x }).collect() };
+            let data = |v: Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v, shape);
+            let x = Tensor::<2>::from_data(data(r(&xs), vec![rows, input]), &device).require_grad();
+            let layer = burn::nn::Linear {
+                weight: burn::module::Param::from_tensor(Tensor::from_data(data(r(&ws), vec![input, output]), &device)),
+                bias: Some(burn::module::Param::from_tensor(Tensor::from_data(
+                    data(bs.clone(), vec![output]),
+                    &device,
+                ))),
+            };
+            let c = Tensor::<2>::from_data(data(r(&cs), vec![rows, output]), &device);
+            with_matmul(matmul, || {
+                let y = linear(x.clone(), &layer, false);
+                let grads = (y.clone() * c).sum().backward();
+                let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+                [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap())]
+            })
+        };
+        let (bf16, reference, f32) = (run(Matmul::Bf16, false), run(Matmul::F32, true), run(Matmul::F32, false));
+        for (what, ((a, b), c)) in
+            ["value", "input gradient", "weight gradient"].iter().zip(bf16.iter().zip(&reference).zip(&f32))
+        {
+            let mut differs = false;
+            for (k, ((a, b), c)) in a.iter().zip(b).zip(c).enumerate() {
+                assert!((a - b).abs() <= 5e-5 * b.abs().max(1.0), "{rows}×{input}→{output}: {what} {k}: {a} vs {b}");
+                differs |= a != c;
+            }
+            assert!(differs, "{what}: the bf16 products gave f32's bits (were they used?)");
+        }
+    }
 }

@@ -74,6 +74,9 @@ pub enum TrainError {
     /// An earlier stage's result is missing.
     #[error("{0}")]
     Missing(String),
+    /// The config asks for something this machine cannot do.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// How to run.
@@ -227,6 +230,9 @@ pub fn train(
     opts: &TrainOptions,
     progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
+    for (key, stage) in [("locomotion.ppo.matmul", &cfg.locomotion), ("manipulation.ppo.matmul", &cfg.manipulation)] {
+        stage.ppo.matmul.check(key).map_err(TrainError::Unsupported)?;
+    }
     let pool = alam_sim::worker_pool(opts.threads).map_err(TaskError::from)?;
     pool.install(|| train_on_current_pool(model, cfg, opts, progress))
 }

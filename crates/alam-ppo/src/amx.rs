@@ -1,0 +1,395 @@
+//! Matrix products with bf16 operands and f32 sums on Intel AMX (Xeon 4th generation and
+//! later): each tile instruction does 16 × 16 × 32 multiply-adds, so on the PPO update's shapes
+//! a product takes about a third of the time of the f32 AVX-512 kernels. The operands are
+//! rounded to bf16 (8 significant bits, round to nearest even) and every sum is exact f32
+//! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] is the
+//! only caller, and only where [`crate::fused::Matmul`] asks for it.
+
+use std::cell::RefCell;
+use std::mem::MaybeUninit;
+use std::sync::OnceLock;
+
+use rayon::prelude::*;
+
+/// Tile edge: rows of a tile, and f32 columns of an accumulator tile.
+const TILE: usize = 16;
+/// bf16 values per tile row along the summed dimension (64 bytes).
+const TILE_K: usize = 32;
+/// Rows and columns of C computed by one 2 × 2 block of accumulator tiles.
+const BLOCK: usize = 2 * TILE;
+
+/// Whether this CPU and kernel run AMX-BF16 (detected, and the tile state requested from the
+/// kernel, once per process).
+pub fn available() -> bool {
+    static AVAILABLE: OnceLock<bool> = OnceLock::new();
+    *AVAILABLE.get_or_init(detect)
+}
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+fn detect() -> bool {
+    if !(std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bw")) {
+        return false;
+    }
+    // CPUID leaf 7: EDX bit 22 is AMX-BF16, bit 24 AMX-TILE.
+    let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
+    if edx & (1 << 22) == 0 || edx & (1 << 24) == 0 {
+        return false;
+    }
+    // Linux grants a process the (8 KiB) tile register state only on request.
+    const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+    const XFEATURE_XTILEDATA: libc::c_long = 18;
+    // SAFETY: arch_prctl with these arguments only changes this process's permissions.
+    unsafe { libc::syscall(libc::SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) == 0 }
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
+fn detect() -> bool {
+    false
+}
+
+/// f32 → bf16, rounded to nearest even.
+#[inline(always)]
+fn bf16(x: f32) -> u16 {
+    let b = x.to_bits();
+    ((b + 0x7fff + ((b >> 16) & 1)) >> 16) as u16
+}
+
+/// The value a bf16 holds.
+pub fn bf16_value(x: f32) -> f32 {
+    f32::from_bits((bf16(x) as u32) << 16)
+}
+
+/// The right operand `[k, n]` in bf16, in AMX's pair-interleaved layout: row r holds rows 2r
+/// and 2r + 1 of the matrix, element by element; zero-padded to `kp` rows (a multiple of 32)
+/// and `np` columns (a multiple of 32).
+pub struct PackedRhs {
+    data: Vec<u16>,
+    k: usize,
+    n: usize,
+    kp: usize,
+    np: usize,
+}
+
+impl PackedRhs {
+    /// Packs `rhs`, `[k, n]` row-major (`[n, k]` when `transposed`).
+    pub fn new(rhs: &[f32], transposed: bool, k: usize, n: usize) -> Self {
+        assert_eq!(rhs.len(), k * n, "matmul: right operand size");
+        let (kp, np) = (k.next_multiple_of(TILE_K), n.next_multiple_of(BLOCK));
+        let mut data = vec![0u16; kp * np];
+        let row = 2 * np;
+        if transposed {
+            // Small (weights) only: reads each of its rows once, writes strided.
+            for j in 0..n {
+                for (kk, &v) in rhs[j * k..(j + 1) * k].iter().enumerate() {
+                    data[(kk / 2) * row + 2 * j + (kk & 1)] = bf16(v);
+                }
+            }
+        } else {
+            data.par_chunks_mut(64 * row).enumerate().for_each(|(c, dst)| {
+                for (r, d) in dst.chunks_exact_mut(row).enumerate() {
+                    let kk = 2 * (64 * c + r);
+                    let r0 = rhs.get(kk * n..(kk + 1) * n);
+                    let r1 = rhs.get((kk + 1) * n..(kk + 2) * n);
+                    if let (Some(r0), Some(r1)) = (r0, r1) {
+                        // SAFETY: this CPU has AVX-512 (`available` checked it before any packing).
+                        unsafe { interleave(d, r0, r1) };
+                    } else if let Some(r0) = r0 {
+                        for (j, &v) in r0.iter().enumerate() {
+                            d[2 * j] = bf16(v);
+                        }
+                    }
+                }
+            });
+        }
+        Self { data, k, n, kp, np }
+    }
+}
+
+/// `d[2j] = bf16(r0[j])`, `d[2j + 1] = bf16(r1[j])`.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx512f,avx512bw"))]
+unsafe fn interleave(d: &mut [u16], r0: &[f32], r1: &[f32]) {
+    for ((pair, &a), &b) in d.chunks_exact_mut(2).zip(r0).zip(r1) {
+        pair[0] = bf16(a);
+        pair[1] = bf16(b);
+    }
+}
+
+thread_local! {
+    /// Each thread's packed block of the left operand.
+    static LHS: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Packs rows `rows` of the left operand `[m, k]` (`[k, m]` when `transposed`) as bf16 into
+/// `dst`, `[BLOCK-padded rows, kp]`, zero-padded.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx512f,avx512bw"))]
+unsafe fn pack_lhs(
+    dst: &mut [u16],
+    lhs: &[f32],
+    transposed: bool,
+    m: usize,
+    k: usize,
+    kp: usize,
+    rows: std::ops::Range<usize>,
+) {
+    dst.fill(0);
+    if transposed {
+        // Through 32 × 32 blocks that stay in L1: writing straight into `dst` would scatter
+        // each element to a row 2·kp bytes from the last.
+        let mut block = [[0u16; TILE_K]; BLOCK];
+        for (sub, dst) in rows.clone().step_by(BLOCK).zip(dst.chunks_mut(BLOCK * kp)) {
+            let nr = BLOCK.min(rows.end - sub);
+            for kb in (0..k).step_by(TILE_K) {
+                let kn = TILE_K.min(k - kb);
+                for kk in 0..kn {
+                    let src = &lhs[(kb + kk) * m + sub..][..nr];
+                    for (row, &v) in block.iter_mut().zip(src) {
+                        row[kk] = bf16(v);
+                    }
+                }
+                for (i, row) in block[..nr].iter().enumerate() {
+                    dst[i * kp + kb..i * kp + kb + kn].copy_from_slice(&row[..kn]);
+                }
+            }
+        }
+    } else {
+        for (i, r) in rows.enumerate() {
+            for (d, &v) in dst[i * kp..i * kp + k].iter_mut().zip(&lhs[r * k..(r + 1) * k]) {
+                *d = bf16(v);
+            }
+        }
+    }
+}
+
+/// `out = lhs·rhs` for rows `rows` of the product, `out` being those rows (`[rows, n]`,
+/// uninitialised on entry); `lhs` is `[m, k]` (`[k, m]` when `transposed`). Runs on the calling
+/// thread. Panics unless [`available`].
+pub fn matmul_rows(
+    out: &mut [MaybeUninit<f32>],
+    lhs: &[f32],
+    transposed: bool,
+    m: usize,
+    rhs: &PackedRhs,
+    rows: std::ops::Range<usize>,
+) {
+    assert!(available(), "AMX-BF16 products on a CPU without them");
+    assert_eq!(lhs.len(), m * rhs.k, "matmul: left operand size");
+    assert!(rows.end <= m && out.len() == rows.len() * rhs.n, "matmul: output rows");
+    LHS.with_borrow_mut(|a| {
+        let padded = rows.len().next_multiple_of(BLOCK);
+        a.resize(padded * rhs.kp, 0);
+        // SAFETY: `available` checked AVX-512 and AMX, and the kernel's reads and writes stay in
+        // the slices (sizes checked above).
+        unsafe {
+            pack_lhs(a, lhs, transposed, m, rhs.k, rhs.kp, rows.clone());
+            tiles(out.as_mut_ptr().cast(), rows.len(), a, rhs);
+        }
+    });
+}
+
+/// `out = lhs·rhs`, `[m, n]`, split into blocks of `rows_per_task` rows over rayon.
+pub fn matmul(
+    out: &mut [MaybeUninit<f32>],
+    lhs: &[f32],
+    transposed: bool,
+    m: usize,
+    rhs: &PackedRhs,
+    rows_per_task: usize,
+) {
+    out.par_chunks_mut(rows_per_task * rhs.n).enumerate().for_each(|(t, o)| {
+        let start = t * rows_per_task;
+        matmul_rows(o, lhs, transposed, m, rhs, start..start + o.len() / rhs.n);
+    });
+}
+
+/// Rows of x and dz per task of [`weight_gradient`]: both blocks and their packed copies stay
+/// in a core's L2 cache.
+const GRADIENT_ROWS: usize = 256;
+
+/// xᵀ·dz (`[m, n]`) for x `[rows, m]` and dz `[rows, n]`: each task multiplies a block of
+/// rows of both, and the blocks' sums are added in block order (the same bits for any thread
+/// count).
+pub fn weight_gradient(x: &[f32], dz: &[f32], rows: usize, m: usize, n: usize) -> Vec<f32> {
+    assert!(x.len() == rows * m && dz.len() == rows * n, "weight gradient: operand sizes");
+    if n < m {
+        // The left operand is packed transposed, the slow part: transpose the narrower one,
+        // dzᵀ·x, and then the (small) product.
+        let t = weight_gradient(dz, x, rows, n, m);
+        return (0..m * n).map(|e| t[(e % n) * m + e / n]).collect();
+    }
+    let partial: Vec<Vec<f32>> = (0..rows.div_ceil(GRADIENT_ROWS))
+        .into_par_iter()
+        .map(|b| {
+            let r = b * GRADIENT_ROWS..(rows).min((b + 1) * GRADIENT_ROWS);
+            let rhs = PackedRhs::new(&dz[r.start * n..r.end * n], false, r.len(), n);
+            let mut out: Vec<f32> = Vec::with_capacity(m * n);
+            matmul_rows(&mut out.spare_capacity_mut()[..m * n], &x[r.start * m..r.end * m], true, m, &rhs, 0..m);
+            // SAFETY: the product wrote all `m·n` elements.
+            unsafe { out.set_len(m * n) };
+            out
+        })
+        .collect();
+    let mut sum = vec![0.0f32; m * n];
+    for p in &partial {
+        sum.iter_mut().zip(p).for_each(|(s, &v)| *s += v);
+    }
+    sum
+}
+
+/// The tile configuration: palette 1, all eight tiles 16 rows of 64 bytes.
+#[repr(C, align(64))]
+struct TileConfig([u8; 64]);
+
+const TILE_CONFIG: TileConfig = {
+    let mut c = [0u8; 64];
+    c[0] = 1;
+    let mut t = 0;
+    while t < 8 {
+        c[16 + 2 * t] = 64; // bytes per row (u16, little-endian)
+        c[48 + t] = TILE as u8; // rows
+        t += 1;
+    }
+    TileConfig(c)
+};
+
+/// C (`rows × rhs.n` f32 at `c`, row stride `rhs.n`) = A·B, with A the packed left block
+/// (`[rows padded to 32, kp]`). Accumulators tmm0–3 hold a 32 × 32 block of C, tmm4–5 two
+/// 16-row strips of A, tmm6–7 two 16-column strips of B.
+///
+/// # Safety
+/// The CPU runs AMX-BF16 and the process holds the tile state ([`available`]); `a` holds
+/// `rows` padded to 32 rows of `rhs.kp`; `c` is valid for `rows · rhs.n` writes.
+#[cfg(target_arch = "x86_64")]
+unsafe fn tiles(c: *mut f32, rows: usize, a: &[u16], rhs: &PackedRhs) {
+    use std::arch::asm;
+    let (kp, np, n) = (rhs.kp, rhs.np, rhs.n);
+    let (a_stride, b_stride) = (kp * 2, np * 4);
+    let mut edge = [0f32; BLOCK * BLOCK];
+    // SAFETY: the caller's contract; each load reads 16 rows of 64 bytes inside `a` or
+    // `rhs.data` (both padded to whole tiles), each store writes inside `c` or `edge`.
+    unsafe {
+        asm!("ldtilecfg [{}]", in(reg) TILE_CONFIG.0.as_ptr(), options(nostack, readonly));
+        for i in (0..rows).step_by(BLOCK) {
+            for j in (0..n).step_by(BLOCK) {
+                asm!("tilezero tmm0", "tilezero tmm1", "tilezero tmm2", "tilezero tmm3", options(nostack, nomem));
+                for kk in (0..kp).step_by(TILE_K) {
+                    let a0 = a.as_ptr().add(i * kp + kk);
+                    let b0 = rhs.data.as_ptr().add((kk / 2) * np * 2 + j * 2);
+                    asm!(
+                        "tileloadd tmm4, [{a0} + {sa}*1]",
+                        "tileloadd tmm5, [{a1} + {sa}*1]",
+                        "tileloadd tmm6, [{b0} + {sb}*1]",
+                        "tileloadd tmm7, [{b1} + {sb}*1]",
+                        "tdpbf16ps tmm0, tmm4, tmm6",
+                        "tdpbf16ps tmm1, tmm4, tmm7",
+                        "tdpbf16ps tmm2, tmm5, tmm6",
+                        "tdpbf16ps tmm3, tmm5, tmm7",
+                        a0 = in(reg) a0,
+                        a1 = in(reg) a0.add(TILE * kp),
+                        b0 = in(reg) b0,
+                        b1 = in(reg) b0.add(2 * TILE),
+                        sa = in(reg) a_stride,
+                        sb = in(reg) b_stride,
+                        options(nostack, readonly),
+                    );
+                }
+                let whole = i + BLOCK <= rows && j + BLOCK <= n;
+                let (dst, stride) = if whole { (c.add(i * n + j), n) } else { (edge.as_mut_ptr(), BLOCK) };
+                asm!(
+                    "tilestored [{c0} + {s}*1], tmm0",
+                    "tilestored [{c1} + {s}*1], tmm1",
+                    "tilestored [{c2} + {s}*1], tmm2",
+                    "tilestored [{c3} + {s}*1], tmm3",
+                    c0 = in(reg) dst,
+                    c1 = in(reg) dst.add(TILE),
+                    c2 = in(reg) dst.add(TILE * stride),
+                    c3 = in(reg) dst.add(TILE * stride + TILE),
+                    s = in(reg) stride * 4,
+                    options(nostack),
+                );
+                if !whole {
+                    let cols = BLOCK.min(n - j);
+                    for r in 0..BLOCK.min(rows - i) {
+                        std::ptr::copy_nonoverlapping(edge.as_ptr().add(r * BLOCK), c.add((i + r) * n + j), cols);
+                    }
+                }
+            }
+        }
+        asm!("tilerelease", options(nostack, nomem));
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn tiles(_: *mut f32, _: usize, _: &[u16], _: &PackedRhs) {
+    unreachable!("AMX is x86-64 only")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// lhs·rhs in f64 from the bf16 values of the operands: what the tiles must give, up to f32
+    /// rounding of the sums.
+    fn reference(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, (m, k, n): (usize, usize, usize)) -> Vec<f64> {
+        let a = |i: usize, kk: usize| bf16_value(if lhs_t { lhs[kk * m + i] } else { lhs[i * k + kk] }) as f64;
+        let b = |kk: usize, j: usize| bf16_value(if rhs_t { rhs[j * k + kk] } else { rhs[kk * n + j] }) as f64;
+        (0..m * n).map(|e| (0..k).map(|kk| a(e / n, kk) * b(kk, e % n)).sum()).collect()
+    }
+
+    #[test]
+    fn the_tiles_give_the_product_of_the_bf16_operands_on_every_layout_and_edge() {
+        if !available() {
+            eprintln!("skipped: this CPU has no AMX-BF16");
+            return;
+        }
+        let mut seed = 7u64;
+        let mut draw = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        // Sizes on and off the 16 / 32 tile edges, and a long summed dimension.
+        for (m, k, n) in [(300, 61, 12), (64, 64, 64), (33, 1, 1), (47, 700, 130), (5, 2001, 40)] {
+            for (lhs_t, rhs_t) in [(false, false), (true, false), (false, true)] {
+                let lhs: Vec<f32> = (0..m * k).map(|_| draw()).collect();
+                let rhs: Vec<f32> = (0..k * n).map(|_| draw()).collect();
+                let packed = PackedRhs::new(&rhs, rhs_t, k, n);
+                let mut out = vec![MaybeUninit::new(f32::NAN); m * n];
+                matmul(&mut out, &lhs, lhs_t, m, &packed, 64);
+                let want = reference(&lhs, lhs_t, &rhs, rhs_t, (m, k, n));
+                for (e, (o, w)) in out.iter().zip(&want).enumerate() {
+                    // SAFETY: every element was written (NaN would fail the check anyway).
+                    let o = unsafe { o.assume_init() } as f64;
+                    let tol = 1e-5 * (k as f64).sqrt().max(1.0) + 1e-6 * w.abs();
+                    assert!((o - w).abs() <= tol, "{m}×{k}×{n} lhs_t {lhs_t} rhs_t {rhs_t}: [{e}] {o} against {w}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_weight_gradient_sums_its_row_blocks_to_the_bf16_product() {
+        if !available() {
+            eprintln!("skipped: this CPU has no AMX-BF16");
+            return;
+        }
+        // 700 rows: two whole blocks of 256 and a partial one; x wider and narrower than dz.
+        for (rows, m, n) in [(700, 45, 70), (700, 70, 12)] {
+            let x: Vec<f32> = (0..rows * m).map(|i| ((i * 7919 % 2003) as f32 / 1001.0) - 1.0).collect();
+            let dz: Vec<f32> = (0..rows * n).map(|i| ((i * 104_729 % 1999) as f32 / 999.0) - 1.0).collect();
+            let got = weight_gradient(&x, &dz, rows, m, n);
+            let want = reference(&x, true, &dz, false, (m, rows, n));
+            for (e, (&g, &w)) in got.iter().zip(&want).enumerate() {
+                let tol = 1e-5 * (rows as f64).sqrt() + 1e-6 * w.abs();
+                assert!((g as f64 - w).abs() <= tol, "{m}×{n} [{e}] {g} against {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn bf16_rounds_to_nearest_even() {
+        assert_eq!(bf16_value(1.0), 1.0);
+        // 1 + 2⁻⁸ lies halfway between 1 and 1 + 2⁻⁷: ties go to the even significand, 1.
+        assert_eq!(bf16_value(1.0 + 1.0 / 256.0), 1.0);
+        assert_eq!(bf16_value(1.0 + 3.0 / 256.0), 1.0 + 4.0 / 256.0);
+        assert_eq!(bf16_value(-2.5), -2.5);
+    }
+}
