@@ -186,53 +186,46 @@ pub fn matmul_rows(
     });
 }
 
-/// `out = lhs·rhs`, `[m, n]`, split into blocks of `rows_per_task` rows over rayon.
-pub fn matmul(
-    out: &mut [MaybeUninit<f32>],
-    lhs: &[f32],
-    transposed: bool,
-    m: usize,
-    rhs: &PackedRhs,
-    rows_per_task: usize,
-) {
-    out.par_chunks_mut(rows_per_task * rhs.n).enumerate().for_each(|(t, o)| {
-        let start = t * rows_per_task;
-        matmul_rows(o, lhs, transposed, m, rhs, start..start + o.len() / rhs.n);
-    });
-}
-
-/// Rows of x and dz per task of [`weight_gradient`]: both blocks and their packed copies stay
+/// Rows of x and dz per block of [`weight_gradient`]: both blocks and their packed copies stay
 /// in a core's L2 cache.
-const GRADIENT_ROWS: usize = 256;
+pub const GRADIENT_ROWS: usize = 256;
 
 /// xᵀ·dz (`[m, n]`) for x `[rows, m]` and dz `[rows, n]`: each task multiplies a block of
-/// rows of both, and the blocks' sums are added in block order (the same bits for any thread
-/// count).
+/// [`GRADIENT_ROWS`] rows of both ([`weight_gradient_block`]), and the blocks' products are
+/// added in block order ([`sum_weight_gradients`]): the same bits for any thread count.
 pub fn weight_gradient(x: &[f32], dz: &[f32], rows: usize, m: usize, n: usize) -> Vec<f32> {
     assert!(x.len() == rows * m && dz.len() == rows * n, "weight gradient: operand sizes");
-    if n < m {
-        // The left operand is packed transposed, the slow part: transpose the narrower one,
-        // dzᵀ·x, and then the (small) product.
-        let t = weight_gradient(dz, x, rows, n, m);
-        return (0..m * n).map(|e| t[(e % n) * m + e / n]).collect();
-    }
-    let partial: Vec<Vec<f32>> = (0..rows.div_ceil(GRADIENT_ROWS))
+    let blocks: Vec<Vec<f32>> = (0..rows.div_ceil(GRADIENT_ROWS))
         .into_par_iter()
         .map(|b| {
-            let r = b * GRADIENT_ROWS..(rows).min((b + 1) * GRADIENT_ROWS);
-            let rhs = PackedRhs::new(&dz[r.start * n..r.end * n], false, r.len(), n);
-            let mut out: Vec<f32> = Vec::with_capacity(m * n);
-            matmul_rows(&mut out.spare_capacity_mut()[..m * n], &x[r.start * m..r.end * m], true, m, &rhs, 0..m);
-            // SAFETY: the product wrote all `m·n` elements.
-            unsafe { out.set_len(m * n) };
-            out
+            let r = b * GRADIENT_ROWS..rows.min((b + 1) * GRADIENT_ROWS);
+            weight_gradient_block(&x[r.start * m..r.end * m], &dz[r.start * n..r.end * n], m, n)
         })
         .collect();
+    sum_weight_gradients(&blocks, m, n)
+}
+
+/// One block's xᵀ·dz, x `[r, m]` and dz `[r, n]`, transposed (`[n, m]`, as dzᵀ·x) where dz is
+/// the narrower: the left operand is packed transposed, the slow part, so that one is the
+/// narrower. [`sum_weight_gradients`] undoes it.
+pub fn weight_gradient_block(x: &[f32], dz: &[f32], m: usize, n: usize) -> Vec<f32> {
+    let (lhs, rhs, m, n) = if n < m { (dz, x, n, m) } else { (x, dz, m, n) };
+    let r = lhs.len() / m;
+    let packed = PackedRhs::new(rhs, false, r, n);
+    let mut out: Vec<f32> = Vec::with_capacity(m * n);
+    matmul_rows(&mut out.spare_capacity_mut()[..m * n], lhs, true, m, &packed, 0..m);
+    // SAFETY: the product wrote all `m·n` elements.
+    unsafe { out.set_len(m * n) };
+    out
+}
+
+/// The sum of [`weight_gradient_block`]s in their order, as `[m, n]`.
+pub fn sum_weight_gradients(blocks: &[Vec<f32>], m: usize, n: usize) -> Vec<f32> {
     let mut sum = vec![0.0f32; m * n];
-    for p in &partial {
-        sum.iter_mut().zip(p).for_each(|(s, &v)| *s += v);
+    for b in blocks {
+        sum.iter_mut().zip(b).for_each(|(s, &v)| *s += v);
     }
-    sum
+    if n < m { (0..m * n).map(|e| sum[(e % n) * m + e / n]).collect() } else { sum }
 }
 
 /// The tile configuration: palette 1, all eight tiles 16 rows of 64 bytes.
@@ -353,7 +346,10 @@ mod tests {
                 let rhs: Vec<f32> = (0..k * n).map(|_| draw()).collect();
                 let packed = PackedRhs::new(&rhs, rhs_t, k, n);
                 let mut out = vec![MaybeUninit::new(f32::NAN); m * n];
-                matmul(&mut out, &lhs, lhs_t, m, &packed, 64);
+                // In blocks of 64 rows, the last one partial, as the layers call it.
+                for (b, o) in out.chunks_mut(64 * n).enumerate() {
+                    matmul_rows(o, &lhs, lhs_t, m, &packed, 64 * b..64 * b + o.len() / n);
+                }
                 let want = reference(&lhs, lhs_t, &rhs, rhs_t, (m, k, n));
                 for (e, (o, w)) in out.iter().zip(&want).enumerate() {
                     // SAFETY: every element was written (NaN would fail the check anyway).

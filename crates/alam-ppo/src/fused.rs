@@ -246,17 +246,20 @@ fn bf16_products() -> bool {
 pub trait FusedLinear: Backend {
     /// y = x·W + b, then ELU when `elu`; x is `[rows, in]`, W `[in, out]`, b `[out]`.
     fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self>;
-    /// The gradient at the pre-activation z from the output gradient and the output y
-    /// (through the ELU when `elu`), and its column sums (the bias gradient).
-    fn fused_linear_output_backward(
+}
+
+/// The fused linear layer's backward, on the backend under autodiff.
+pub trait FusedLinearBackward: Backend {
+    /// The backward from the output gradient and the output y (read when `elu`): (dx = dz·Wᵀ
+    /// when `w` is given, dW = xᵀ·dz when `x` is, db = the column sums of dz), with dz the
+    /// gradient at the pre-activation.
+    fn fused_linear_backward(
         grad: FloatTensor<Self>,
-        y: FloatTensor<Self>,
+        y: Option<FloatTensor<Self>>,
+        x: Option<FloatTensor<Self>>,
+        w: Option<FloatTensor<Self>>,
         elu: bool,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>);
-    /// dz·Wᵀ: the input gradient.
-    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self>;
-    /// xᵀ·dz: the weight gradient.
-    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self>;
+    ) -> (Option<FloatTensor<Self>>, Option<FloatTensor<Self>>, FloatTensor<Self>);
 }
 
 /// `layer(x)`, then ELU when `elu`, through the fused kernels (the CPU backend, with or without
@@ -325,18 +328,11 @@ fn gemm_into(
 }
 
 /// `lhs·rhs` (or with either transposed, as [`gemm_into`]) into a new `[m, n]` buffer.
-/// In bf16 on AMX when this thread's products are ([`with_matmul`]).
 fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize, n: usize) -> Vec<f32> {
+    // As Flex: below this many multiply-adds threads cost more than they save.
+    let parallelism = if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
     let mut out: Vec<f32> = Vec::with_capacity(m * n);
-    let dst = &mut out.spare_capacity_mut()[..m * n];
-    if bf16_products() {
-        amx::matmul(dst, lhs, lhs_t, m, &amx::PackedRhs::new(rhs, rhs_t, k, n), ROW_BLOCK);
-    } else {
-        // As Flex: below this many multiply-adds threads cost more than they save.
-        let parallelism =
-            if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
-        gemm_into(dst, lhs, lhs_t, rhs, rhs_t, (m, k, n), parallelism);
-    }
+    gemm_into(&mut out.spare_capacity_mut()[..m * n], lhs, lhs_t, rhs, rhs_t, (m, k, n), parallelism);
     // SAFETY: the product wrote all `m·n` elements.
     unsafe { out.set_len(m * n) };
     out
@@ -387,84 +383,185 @@ impl FusedLinear for Flex {
         unsafe { y.set_len(m * n) };
         tensor(y, &[m, n])
     }
+}
 
-    fn fused_linear_output_backward(
-        grad: FloatTensor<Self>,
-        y: FloatTensor<Self>,
+impl FusedLinearBackward for Flex {
+    fn fused_linear_backward(
+        grad: FlexTensor,
+        y: Option<FlexTensor>,
+        x: Option<FlexTensor>,
+        w: Option<FlexTensor>,
         elu: bool,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let (g, m, n) = matrix(&grad);
-        let gs = g.as_slice::<f32>().expect("f32");
-        let y = elu.then(|| {
-            let (y, my, ny) = matrix(&y);
-            assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
-            y
-        });
-        let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
-        // One pass per block of rows: dz = grad·ELU′ (from the output: 1 above zero, y + 1
-        // below) and the block's column sums. The sums are added in block order: the same bias
-        // gradient for any thread count.
-        let mut dz_buf: Vec<f32> = if elu { Vec::with_capacity(m * n) } else { Vec::new() };
-        let block_sums = |gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>| {
-            let mut sums = vec![0.0f32; n];
-            wide!({
-                match elu_out {
-                    Some((yb, dzb)) => {
-                        for ((g_row, y_row), dz_row) in
-                            gb.chunks_exact(n).zip(yb.chunks_exact(n)).zip(dzb.chunks_exact_mut(n))
-                        {
-                            for (((s, d), &g), &y) in sums.iter_mut().zip(dz_row).zip(g_row).zip(y_row) {
-                                let v = if y > 0.0 { g } else { g * (y + 1.0) };
-                                d.write(v);
-                                *s += v;
-                            }
-                        }
-                    }
-                    None => gb.chunks_exact(n).for_each(|g_row| sums.iter_mut().zip(g_row).for_each(|(s, &g)| *s += g)),
-                }
-            });
-            sums
-        };
-        let partial: Vec<Vec<f32>> = match ys {
-            Some(ys) => dz_buf.spare_capacity_mut()[..m * n]
-                .par_chunks_mut(ROW_BLOCK * n)
-                .zip(gs.par_chunks(ROW_BLOCK * n))
-                .zip(ys.par_chunks(ROW_BLOCK * n))
-                .map(|((dzb, gb), yb)| block_sums(gb, Some((yb, dzb))))
-                .collect(),
-            None => gs.par_chunks(ROW_BLOCK * n).map(|gb| block_sums(gb, None)).collect(),
-        };
-        let mut db = vec![0.0f32; n];
-        for p in &partial {
-            db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
-        }
-        let dz = if elu {
-            // SAFETY: the blocks wrote all `m·n` elements.
-            unsafe { dz_buf.set_len(m * n) };
-            tensor(dz_buf, &[m, n])
-        } else {
-            g
-        };
-        (dz, tensor(db, &[n]))
-    }
-
-    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
-        let (w, k, n) = matrix(&w);
-        let (dz, m, nz) = matrix(&dz);
-        assert_eq!(n, nz, "linear backward: weight columns against gradient width");
-        tensor(matmul(dz.as_slice().expect("f32"), false, w.as_slice().expect("f32"), true, m, n, k), &[m, k])
-    }
-
-    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
-        let (x, m, k) = matrix(&x);
-        let (dz, mz, n) = matrix(&dz);
-        assert_eq!(m, mz, "linear backward: input rows against gradient rows");
+    ) -> (Option<FlexTensor>, Option<FlexTensor>, FlexTensor) {
         if bf16_products() {
-            let (xs, dzs) = (x.as_slice().expect("f32"), dz.as_slice().expect("f32"));
-            return tensor(amx::weight_gradient(xs, dzs, m, k, n), &[k, n]);
+            return backward_in_blocks(&grad, y.as_ref(), x.as_ref(), w.as_ref(), elu);
         }
-        tensor(matmul(x.as_slice().expect("f32"), true, dz.as_slice().expect("f32"), false, k, m, n), &[k, n])
+        let (dz, db) = output_backward(grad, y, elu);
+        let dx = w.map(|w| x_backward(&w, &dz));
+        let dw = x.map(|x| weight_backward(&x, &dz));
+        (dx, dw, db)
     }
+}
+
+/// One block of rows of the output gradient `gb` (rows of `n`): its column sums, and with
+/// `elu_out` = (the output's block, dz's block) dz = grad·ELU′ (from the output: 1 above zero,
+/// y + 1 below) and the sums of dz. Without it dz is the gradient itself.
+fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>) -> Vec<f32> {
+    let mut sums = vec![0.0f32; n];
+    wide!({
+        match elu_out {
+            Some((yb, dzb)) => {
+                for ((g_row, y_row), dz_row) in gb.chunks_exact(n).zip(yb.chunks_exact(n)).zip(dzb.chunks_exact_mut(n))
+                {
+                    for (((s, d), &g), &y) in sums.iter_mut().zip(dz_row).zip(g_row).zip(y_row) {
+                        let v = if y > 0.0 { g } else { g * (y + 1.0) };
+                        d.write(v);
+                        *s += v;
+                    }
+                }
+            }
+            None => gb.chunks_exact(n).for_each(|g_row| sums.iter_mut().zip(g_row).for_each(|(s, &g)| *s += g)),
+        }
+    });
+    sums
+}
+
+thread_local! {
+    /// Each thread's block of dz in [`backward_in_blocks`].
+    static DZ_BLOCK: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The whole backward with bf16 products, one task per block of [`amx::GRADIENT_ROWS`] rows:
+/// its dz and bias sums, its rows of dx = dz·Wᵀ, and its part of dW = xᵀ·dz, while the block's
+/// dz is in cache (dz is never written out whole). The blocks' sums are added in block order:
+/// the same bits for any thread count.
+fn backward_in_blocks(
+    grad: &FlexTensor,
+    y: Option<&FlexTensor>,
+    x: Option<&FlexTensor>,
+    w: Option<&FlexTensor>,
+    elu: bool,
+) -> (Option<FlexTensor>, Option<FlexTensor>, FlexTensor) {
+    const ROWS: usize = amx::GRADIENT_ROWS;
+    let (g, m, n) = matrix(grad);
+    let gs = g.as_slice::<f32>().expect("f32");
+    let y = elu.then(|| matrix(y.expect("the ELU's backward reads its output")).0);
+    let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
+    let x = x.map(matrix);
+    let w = w.map(matrix);
+    let k = match (&x, &w) {
+        (Some((_, mx, k)), _) => {
+            assert_eq!(*mx, m, "linear backward: input rows against gradient rows");
+            *k
+        }
+        (None, Some((_, k, _))) => *k,
+        (None, None) => 0,
+    };
+    let xs = x.as_ref().map(|(x, _, _)| x.as_slice::<f32>().expect("f32"));
+    // Wᵀ, `[n, k]`, packed once for every block's dx.
+    let wt = w.as_ref().map(|(w, _, nw)| {
+        assert_eq!(*nw, n, "linear backward: weight columns against gradient width");
+        amx::PackedRhs::new(w.as_slice::<f32>().expect("f32"), true, n, k)
+    });
+    let block = |b: usize, dx: Option<&mut [MaybeUninit<f32>]>| -> (Vec<f32>, Option<Vec<f32>>) {
+        let r = b * ROWS..m.min((b + 1) * ROWS);
+        let gb = &gs[r.start * n..r.end * n];
+        DZ_BLOCK.with_borrow_mut(|buf| {
+            let (sums, dz) = match ys {
+                Some(ys) => {
+                    buf.resize(r.len() * n, 0.0);
+                    // SAFETY: f32 has no invalid bit patterns; `dz_and_sums` writes every element.
+                    let dst = unsafe { &mut *(buf.as_mut_slice() as *mut [f32] as *mut [MaybeUninit<f32>]) };
+                    (dz_and_sums(n, gb, Some((&ys[r.start * n..r.end * n], dst))), &buf[..])
+                }
+                None => (dz_and_sums(n, gb, None), gb),
+            };
+            if let (Some(dx), Some(wt)) = (dx, &wt) {
+                amx::matmul_rows(dx, dz, false, r.len(), wt, 0..r.len());
+            }
+            let dw = xs.map(|xs| amx::weight_gradient_block(&xs[r.start * k..r.end * k], dz, k, n));
+            (sums, dw)
+        })
+    };
+    let blocks = m.div_ceil(ROWS);
+    let mut dx_buf: Vec<f32> = Vec::with_capacity(if wt.is_some() { m * k } else { 0 });
+    let parts: Vec<(Vec<f32>, Option<Vec<f32>>)> = if wt.is_some() {
+        dx_buf.spare_capacity_mut()[..m * k]
+            .par_chunks_mut(ROWS * k)
+            .enumerate()
+            .map(|(b, dx)| block(b, Some(dx)))
+            .collect()
+    } else {
+        (0..blocks).into_par_iter().map(|b| block(b, None)).collect()
+    };
+    let mut db = vec![0.0f32; n];
+    for (sums, _) in &parts {
+        db.iter_mut().zip(sums).for_each(|(d, &v)| *d += v);
+    }
+    let dx = wt.is_some().then(|| {
+        // SAFETY: the blocks wrote all `m·k` elements.
+        unsafe { dx_buf.set_len(m * k) };
+        tensor(dx_buf, &[m, k])
+    });
+    let dw = xs.map(|_| {
+        let dw_blocks: Vec<Vec<f32>> = parts.into_iter().map(|(_, dw)| dw.expect("each block's dW")).collect();
+        tensor(amx::sum_weight_gradients(&dw_blocks, k, n), &[k, n])
+    });
+    (dx, dw, tensor(db, &[n]))
+}
+
+/// dz from the output gradient (through the ELU, from its output y, when `elu`) and its column
+/// sums, the bias gradient.
+fn output_backward(grad: FlexTensor, y: Option<FlexTensor>, elu: bool) -> (FlexTensor, FlexTensor) {
+    let (g, m, n) = matrix(&grad);
+    let gs = g.as_slice::<f32>().expect("f32");
+    let y = elu.then(|| {
+        let (y, my, ny) = matrix(y.as_ref().expect("the ELU's backward reads its output"));
+        assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
+        y
+    });
+    let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
+    // One pass per block of rows: dz = grad·ELU′ (from the output: 1 above zero, y + 1
+    // below) and the block's column sums. The sums are added in block order: the same bias
+    // gradient for any thread count.
+    let mut dz_buf: Vec<f32> = if elu { Vec::with_capacity(m * n) } else { Vec::new() };
+    let partial: Vec<Vec<f32>> = match ys {
+        Some(ys) => dz_buf.spare_capacity_mut()[..m * n]
+            .par_chunks_mut(ROW_BLOCK * n)
+            .zip(gs.par_chunks(ROW_BLOCK * n))
+            .zip(ys.par_chunks(ROW_BLOCK * n))
+            .map(|((dzb, gb), yb)| dz_and_sums(n, gb, Some((yb, dzb))))
+            .collect(),
+        None => gs.par_chunks(ROW_BLOCK * n).map(|gb| dz_and_sums(n, gb, None)).collect(),
+    };
+    let mut db = vec![0.0f32; n];
+    for p in &partial {
+        db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
+    }
+    let dz = if elu {
+        // SAFETY: the blocks wrote all `m·n` elements.
+        unsafe { dz_buf.set_len(m * n) };
+        tensor(dz_buf, &[m, n])
+    } else {
+        g
+    };
+    (dz, tensor(db, &[n]))
+}
+
+/// dz·Wᵀ: the input gradient.
+fn x_backward(w: &FlexTensor, dz: &FlexTensor) -> FlexTensor {
+    let (w, k, n) = matrix(w);
+    let (dz, m, nz) = matrix(dz);
+    assert_eq!(n, nz, "linear backward: weight columns against gradient width");
+    tensor(matmul(dz.as_slice().expect("f32"), false, w.as_slice().expect("f32"), true, m, n, k), &[m, k])
+}
+
+/// xᵀ·dz: the weight gradient.
+fn weight_backward(x: &FlexTensor, dz: &FlexTensor) -> FlexTensor {
+    let (x, m, k) = matrix(x);
+    let (dz, mz, n) = matrix(dz);
+    assert_eq!(m, mz, "linear backward: input rows against gradient rows");
+    tensor(matmul(x.as_slice().expect("f32"), true, dz.as_slice().expect("f32"), false, k, m, n), &[k, n])
 }
 
 #[derive(Debug)]
@@ -472,7 +569,7 @@ struct LinearBackward {
     elu: bool,
 }
 
-impl<B: Backend + FusedLinear> Backward<B, 3> for LinearBackward {
+impl<B: Backend + FusedLinearBackward> Backward<B, 3> for LinearBackward {
     /// x (when W needs a gradient), W (when x does) and the output y (when ELU follows).
     type State = (Option<FloatTensor<B>>, Option<FloatTensor<B>>, Option<FloatTensor<B>>);
 
@@ -480,13 +577,12 @@ impl<B: Backend + FusedLinear> Backward<B, 3> for LinearBackward {
         let [node_x, node_w, node_b] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let (x, w, y) = ops.state;
-        let y = y.unwrap_or_else(|| grad.clone());
-        let (dz, db) = B::fused_linear_output_backward(grad, y, self.elu);
-        if let (Some(node), Some(w)) = (node_x, w) {
-            grads.register::<B>(node.id, B::fused_linear_x_backward(w, dz.clone()));
+        let (dx, dw, db) = B::fused_linear_backward(grad, y, x, w, self.elu);
+        if let (Some(node), Some(dx)) = (node_x, dx) {
+            grads.register::<B>(node.id, dx);
         }
-        if let (Some(node), Some(x)) = (node_w, x) {
-            grads.register::<B>(node.id, B::fused_linear_weight_backward(x, dz));
+        if let (Some(node), Some(dw)) = (node_w, dw) {
+            grads.register::<B>(node.id, dw);
         }
         if let Some(node) = node_b {
             grads.register::<B>(node.id, db);
@@ -494,7 +590,7 @@ impl<B: Backend + FusedLinear> Backward<B, 3> for LinearBackward {
     }
 }
 
-impl<B: Backend + FusedLinear, C: CheckpointStrategy> FusedLinear for Autodiff<B, C> {
+impl<B: Backend + FusedLinear + FusedLinearBackward, C: CheckpointStrategy> FusedLinear for Autodiff<B, C> {
     fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self> {
         let (x_tracked, w_tracked) = (x.is_tracked(), w.is_tracked());
         let ops = LinearBackward { elu };
@@ -509,24 +605,6 @@ impl<B: Backend + FusedLinear, C: CheckpointStrategy> FusedLinear for Autodiff<B
                 prep.finish(B::fused_linear(x.into_primitive(), w.into_primitive(), b.into_primitive(), elu))
             }
         }
-    }
-
-    // The backward kernels run inside backward passes only, which are not differentiated again.
-    fn fused_linear_output_backward(
-        grad: FloatTensor<Self>,
-        y: FloatTensor<Self>,
-        elu: bool,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let (dz, db) = B::fused_linear_output_backward(Self::inner(grad), Self::inner(y), elu);
-        (Self::from_inner(dz), Self::from_inner(db))
-    }
-
-    fn fused_linear_x_backward(w: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
-        Self::from_inner(B::fused_linear_x_backward(Self::inner(w), Self::inner(dz)))
-    }
-
-    fn fused_linear_weight_backward(x: FloatTensor<Self>, dz: FloatTensor<Self>) -> FloatTensor<Self> {
-        Self::from_inner(B::fused_linear_weight_backward(Self::inner(x), Self::inner(dz)))
     }
 }
 
