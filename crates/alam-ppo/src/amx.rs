@@ -73,6 +73,7 @@ pub struct PackedRhs {
 impl PackedRhs {
     /// Packs `rhs`, `[k, n]` row-major (`[n, k]` when `transposed`).
     pub fn new(rhs: &[f32], transposed: bool, k: usize, n: usize) -> Self {
+        assert!(available(), "AMX-BF16 products on a CPU without them");
         assert_eq!(rhs.len(), k * n, "matmul: right operand size");
         let (kp, np) = (k.next_multiple_of(TILE_K), n.next_multiple_of(BLOCK));
         let mut data = vec![0u16; kp * np];
@@ -91,7 +92,7 @@ impl PackedRhs {
                     let r0 = rhs.get(kk * n..(kk + 1) * n);
                     let r1 = rhs.get((kk + 1) * n..(kk + 2) * n);
                     if let (Some(r0), Some(r1)) = (r0, r1) {
-                        // SAFETY: this CPU has AVX-512 (`available` checked it before any packing).
+                        // SAFETY: this CPU has AVX-512 (`available`, asserted above, checked it).
                         unsafe { interleave(d, r0, r1) };
                     } else if let Some(r0) = r0 {
                         for (j, &v) in r0.iter().enumerate() {

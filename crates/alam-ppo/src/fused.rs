@@ -1,9 +1,14 @@
-//! Fused ELU for the CPU backend (a burn backend extension): one vectorised, multi-threaded
-//! pass forward and one backward, where burn's primitive ops take five element-wise passes
-//! each way (the clamp, its mask, a scalar `exp` that the backward evaluates again, two
-//! subtractions). The backward reads the saved output: dELU/dx = 1 for y > 0, y + 1 below.
-//! [`crate::modules::elu`] is the only caller; tests hold it to [`elu_composed`] for equal
-//! values and gradients.
+//! Fused kernels for the CPU backend (burn backend extensions): ELU, and the linear layer
+//! y = x·W + b with an optional ELU, forward and backward.
+//!
+//! ELU is one vectorised, multi-threaded pass forward and one backward, where burn's primitive
+//! ops take five element-wise passes each way (the clamp, its mask, a scalar `exp` that the
+//! backward evaluates again, two subtractions). The backward reads the saved output: dELU/dx =
+//! 1 for y > 0, y + 1 below. The linear layer works in blocks of rows that stay in cache: each
+//! block's product, then its bias and ELU; backward, dz and the bias sums in one pass. Its
+//! products run in f32 (gemm) or, inside [`with_matmul`], in bf16 on Intel AMX ([`crate::amx`]),
+//! where the backward does all of a block's work at once. [`crate::modules`] is the only
+//! caller; tests hold both to burn's own ops for equal values and gradients.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;
@@ -445,7 +450,11 @@ fn backward_in_blocks(
     const ROWS: usize = amx::GRADIENT_ROWS;
     let (g, m, n) = matrix(grad);
     let gs = g.as_slice::<f32>().expect("f32");
-    let y = elu.then(|| matrix(y.expect("the ELU's backward reads its output")).0);
+    let y = elu.then(|| {
+        let (y, my, ny) = matrix(y.expect("the ELU's backward reads its output"));
+        assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
+        y
+    });
     let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
     let x = x.map(matrix);
     let w = w.map(matrix);
