@@ -132,7 +132,11 @@ unsafe fn pack_lhs(
     kp: usize,
     rows: std::ops::Range<usize>,
 ) {
-    dst.fill(0);
+    // Only the padding needs zeros: the loops below write every other element.
+    for row in dst[..rows.len() * kp].chunks_exact_mut(kp) {
+        row[k..].fill(0);
+    }
+    dst[rows.len() * kp..].fill(0);
     if transposed {
         // Through 32 × 32 blocks that stay in L1: writing straight into `dst` would scatter
         // each element to a row 2·kp bytes from the last.
@@ -187,28 +191,10 @@ pub fn matmul_rows(
     });
 }
 
-/// Rows of x and dz per block of [`weight_gradient`]: both blocks and their packed copies stay
-/// in a core's L2 cache.
-pub const GRADIENT_ROWS: usize = 256;
-
-/// xᵀ·dz (`[m, n]`) for x `[rows, m]` and dz `[rows, n]`: each task multiplies a block of
-/// [`GRADIENT_ROWS`] rows of both ([`weight_gradient_block`]), and the blocks' products are
-/// added in block order ([`sum_weight_gradients`]): the same bits for any thread count.
-pub fn weight_gradient(x: &[f32], dz: &[f32], rows: usize, m: usize, n: usize) -> Vec<f32> {
-    assert!(x.len() == rows * m && dz.len() == rows * n, "weight gradient: operand sizes");
-    let blocks: Vec<Vec<f32>> = (0..rows.div_ceil(GRADIENT_ROWS))
-        .into_par_iter()
-        .map(|b| {
-            let r = b * GRADIENT_ROWS..rows.min((b + 1) * GRADIENT_ROWS);
-            weight_gradient_block(&x[r.start * m..r.end * m], &dz[r.start * n..r.end * n], m, n)
-        })
-        .collect();
-    sum_weight_gradients(&blocks, m, n)
-}
-
 /// One block's xᵀ·dz, x `[r, m]` and dz `[r, n]`, transposed (`[n, m]`, as dzᵀ·x) where dz is
 /// the narrower: the left operand is packed transposed, the slow part, so that one is the
-/// narrower. [`sum_weight_gradients`] undoes it.
+/// narrower. [`sum_weight_gradients`] undoes it. [`crate::fused`]'s bf16 backward calls it per
+/// block of rows and sums the blocks in their order: the same bits for any thread count.
 pub fn weight_gradient_block(x: &[f32], dz: &[f32], m: usize, n: usize) -> Vec<f32> {
     let (lhs, rhs, m, n) = if n < m { (dz, x, n, m) } else { (x, dz, m, n) };
     let r = lhs.len() / m;
@@ -360,6 +346,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// xᵀ·dz in blocks of 256 rows, as the fused backward forms it.
+    fn weight_gradient(x: &[f32], dz: &[f32], rows: usize, m: usize, n: usize) -> Vec<f32> {
+        const ROWS: usize = 256;
+        let blocks: Vec<Vec<f32>> = (0..rows.div_ceil(ROWS))
+            .map(|b| {
+                let r = b * ROWS..rows.min((b + 1) * ROWS);
+                weight_gradient_block(&x[r.start * m..r.end * m], &dz[r.start * n..r.end * n], m, n)
+            })
+            .collect();
+        sum_weight_gradients(&blocks, m, n)
     }
 
     #[test]

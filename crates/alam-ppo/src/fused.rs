@@ -10,7 +10,7 @@
 //! where the backward does all of a block's work at once. [`crate::modules`] is the only
 //! caller; tests hold both to burn's own ops for equal values and gradients.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::mem::MaybeUninit;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -433,10 +433,10 @@ fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<
 
 thread_local! {
     /// Each thread's block of dz in [`backward_in_blocks`].
-    static DZ_BLOCK: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    static DZ_BLOCK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// The whole backward with bf16 products, one task per block of [`amx::GRADIENT_ROWS`] rows:
+/// The whole backward with bf16 products, one task per block of [`ROW_BLOCK`] rows:
 /// its dz and bias sums, its rows of dx = dz·Wᵀ, and its part of dW = xᵀ·dz, while the block's
 /// dz is in cache (dz is never written out whole). The blocks' sums are added in block order:
 /// the same bits for any thread count.
@@ -447,7 +447,7 @@ fn backward_in_blocks(
     w: Option<&FlexTensor>,
     elu: bool,
 ) -> (Option<FlexTensor>, Option<FlexTensor>, FlexTensor) {
-    const ROWS: usize = amx::GRADIENT_ROWS;
+    const ROWS: usize = ROW_BLOCK;
     let (g, m, n) = matrix(grad);
     let gs = g.as_slice::<f32>().expect("f32");
     let y = elu.then(|| {
