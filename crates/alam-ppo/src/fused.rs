@@ -99,11 +99,16 @@ fn exp_nonpositive(x: f32) -> f32 {
     // Adding and subtracting 1.5·2²³ rounds to the nearest integer without a rounding instruction.
     const ROUND: f32 = 12_582_912.0;
     let x = x.max(-87.0);
-    let k = (x * LOG2E + ROUND) - ROUND;
+    let shifted = x * LOG2E + ROUND;
+    let k = shifted - ROUND;
     let r = x - k * LN2_HI - k * LN2_LO;
     let p = 1.0
         + r * (1.0 + r * (0.5 + r * (1.666_666_7e-1 + r * (4.166_579_6e-2 + r * (8.333_452e-3 + r * 1.393_718_9e-3)))));
-    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
+    // The integer k sits in `shifted`'s low mantissa bits (its ulp is 1), so 2ᵏ's exponent
+    // field comes from integer arithmetic on the bits: `k as i32` would not vectorise (it is
+    // a saturating, NaN-checking conversion, done element by element).
+    let k_bits = shifted.to_bits().wrapping_sub(ROUND.to_bits());
+    p * f32::from_bits(k_bits.wrapping_add(127) << 23)
 }
 
 fn contiguous_f32(t: &FlexTensor) -> (FlexTensor, burn::tensor::Shape) {
