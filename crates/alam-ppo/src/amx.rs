@@ -5,7 +5,7 @@
 //! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] is the
 //! only caller, and only where [`crate::fused::Matmul`] asks for it.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
@@ -73,12 +73,18 @@ pub struct PackedRhs {
 impl PackedRhs {
     /// Packs `rhs`, `[k, n]` row-major (`[n, k]` when `transposed`).
     pub fn new(rhs: &[f32], transposed: bool, k: usize, n: usize) -> Self {
+        Self::new_in(Vec::new(), rhs, transposed, k, n)
+    }
+
+    /// [`PackedRhs::new`] in `data`'s allocation (see [`PackedRhs::into_buffer`]).
+    pub fn new_in(mut data: Vec<u16>, rhs: &[f32], transposed: bool, k: usize, n: usize) -> Self {
         assert!(available(), "AMX-BF16 products on a CPU without them");
         assert_eq!(rhs.len(), k * n, "matmul: right operand size");
         let (kp, np) = (k.next_multiple_of(TILE_K), n.next_multiple_of(BLOCK));
-        let mut data = vec![0u16; kp * np];
         let row = 2 * np;
         if transposed {
+            data.clear();
+            data.resize(kp * np, 0);
             // Small (weights) only: reads each of its rows once, writes strided.
             for j in 0..n {
                 for (kk, &v) in rhs[j * k..(j + 1) * k].iter().enumerate() {
@@ -86,23 +92,38 @@ impl PackedRhs {
                 }
             }
         } else {
+            // Every element is written below, so stale ones may stay. The padding is zeroed: a
+            // stale NaN there would meet the left operand's zero padding and give NaN.
+            data.resize(kp * np, 0);
+            data.truncate(kp * np);
             data.par_chunks_mut(64 * row).enumerate().for_each(|(c, dst)| {
                 for (r, d) in dst.chunks_exact_mut(row).enumerate() {
                     let kk = 2 * (64 * c + r);
                     let r0 = rhs.get(kk * n..(kk + 1) * n);
                     let r1 = rhs.get((kk + 1) * n..(kk + 2) * n);
-                    if let (Some(r0), Some(r1)) = (r0, r1) {
-                        // SAFETY: this CPU has AVX-512 (`available`, asserted above, checked it).
-                        unsafe { interleave(d, r0, r1) };
-                    } else if let Some(r0) = r0 {
-                        for (j, &v) in r0.iter().enumerate() {
-                            d[2 * j] = bf16(v);
+                    match (r0, r1) {
+                        (Some(r0), Some(r1)) => {
+                            // SAFETY: this CPU has AVX-512 (`available`, asserted above, checked it).
+                            unsafe { interleave(d, r0, r1) };
+                            d[2 * n..].fill(0);
                         }
+                        (Some(r0), None) => {
+                            d.fill(0);
+                            for (j, &v) in r0.iter().enumerate() {
+                                d[2 * j] = bf16(v);
+                            }
+                        }
+                        _ => d.fill(0),
                     }
                 }
             });
         }
         Self { data, k, n, kp, np }
+    }
+
+    /// The allocation, for a later [`PackedRhs::new_in`].
+    pub fn into_buffer(self) -> Vec<u16> {
+        self.data
     }
 }
 
@@ -118,6 +139,8 @@ unsafe fn interleave(d: &mut [u16], r0: &[f32], r1: &[f32]) {
 thread_local! {
     /// Each thread's packed block of the left operand.
     static LHS: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
+    /// Each thread's packed right operand of a weight-gradient block.
+    static RHS: Cell<Vec<u16>> = const { Cell::new(Vec::new()) };
 }
 
 /// Packs rows `rows` of the left operand `[m, k]` (`[k, m]` when `transposed`) as bf16 into
@@ -198,20 +221,25 @@ pub fn matmul_rows(
 pub fn weight_gradient_block(x: &[f32], dz: &[f32], m: usize, n: usize) -> Vec<f32> {
     let (lhs, rhs, m, n) = if n < m { (dz, x, n, m) } else { (x, dz, m, n) };
     let r = lhs.len() / m;
-    let packed = PackedRhs::new(rhs, false, r, n);
+    let packed = PackedRhs::new_in(RHS.take(), rhs, false, r, n);
     let mut out: Vec<f32> = Vec::with_capacity(m * n);
     matmul_rows(&mut out.spare_capacity_mut()[..m * n], lhs, true, m, &packed, 0..m);
+    RHS.set(packed.into_buffer());
     // SAFETY: the product wrote all `m·n` elements.
     unsafe { out.set_len(m * n) };
     out
 }
 
-/// The sum of [`weight_gradient_block`]s in their order, as `[m, n]`.
+/// The sum of [`weight_gradient_block`]s in their order, as `[m, n]`. Each element adds the
+/// blocks in order whichever thread sums it, so the bits do not depend on the thread count.
 pub fn sum_weight_gradients(blocks: &[Vec<f32>], m: usize, n: usize) -> Vec<f32> {
+    const CHUNK: usize = 4096;
     let mut sum = vec![0.0f32; m * n];
-    for b in blocks {
-        sum.iter_mut().zip(b).for_each(|(s, &v)| *s += v);
-    }
+    sum.par_chunks_mut(CHUNK).enumerate().for_each(|(c, dst)| {
+        for b in blocks {
+            dst.iter_mut().zip(&b[c * CHUNK..]).for_each(|(s, &v)| *s += v);
+        }
+    });
     if n < m { (0..m * n).map(|e| sum[(e % n) * m + e / n]).collect() } else { sum }
 }
 
@@ -367,7 +395,7 @@ mod tests {
             return;
         }
         // 700 rows: two whole blocks of 256 and a partial one; x wider and narrower than dz.
-        for (rows, m, n) in [(700, 45, 70), (700, 70, 12)] {
+        for (rows, m, n) in [(700, 45, 70), (700, 70, 12), (300, 20, 33)] {
             let x: Vec<f32> = (0..rows * m).map(|i| ((i * 7919 % 2003) as f32 / 1001.0) - 1.0).collect();
             let dz: Vec<f32> = (0..rows * n).map(|i| ((i * 104_729 % 1999) as f32 / 999.0) - 1.0).collect();
             let got = weight_gradient(&x, &dz, rows, m, n);
@@ -377,6 +405,20 @@ mod tests {
                 assert!((g as f64 - w).abs() <= tol, "{m}×{n} [{e}] {g} against {w}");
             }
         }
+    }
+
+    #[test]
+    fn a_reused_packed_block_keeps_no_stale_values_in_its_padding() {
+        if !available() {
+            eprintln!("skipped: this CPU has no AMX-BF16");
+            return;
+        }
+        // A block of NaNs leaves its packed copy in this thread's buffer; the next, smaller
+        // block's padding rows meet the left operand's zero padding, and NaN · 0 is NaN.
+        let _ = weight_gradient_block(&[1.0; 256 * 8], &[f32::NAN; 256 * 40], 8, 40);
+        let (x, dz) = (vec![0.5f32; 100 * 8], vec![0.25f32; 100 * 20]);
+        let got = weight_gradient_block(&x, &dz, 8, 20);
+        assert!(got.iter().all(|&g| g == 12.5), "{:?}", &got[..8]);
     }
 
     #[test]

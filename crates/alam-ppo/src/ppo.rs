@@ -4,6 +4,7 @@
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::fused::{Matmul, with_matmul};
@@ -123,6 +124,54 @@ pub struct Ppo {
 }
 
 const LOG_SQRT_2PI: f32 = 0.918_938_5;
+
+/// Rows per parallel task of the update's gathers and sums: fixed, so that sums add the same
+/// parts in the same order on any thread count.
+const ROWS_PER_TASK: usize = 512;
+
+/// Rows `rows` of `src` (rows of `w` values), in that order.
+fn gather_rows(src: &[f32], w: usize, rows: &[usize]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows.len() * w);
+    if w > 0 {
+        let dst = &mut out.spare_capacity_mut()[..rows.len() * w];
+        dst.par_chunks_mut(ROWS_PER_TASK * w).zip(rows.par_chunks(ROWS_PER_TASK)).for_each(|(dst, rows)| {
+            for (d, &i) in dst.chunks_exact_mut(w).zip(rows) {
+                for (d, &v) in d.iter_mut().zip(&src[i * w..(i + 1) * w]) {
+                    d.write(v);
+                }
+            }
+        });
+        // SAFETY: the tasks wrote all `rows.len() · w` elements.
+        unsafe { out.set_len(rows.len() * w) };
+    }
+    out
+}
+
+/// Σ over rows of KL(old ‖ new) between diagonal Gaussians over the unmasked actions (means
+/// `[rows, a]`, one std per action).
+fn sum_kl(old_mu: &[f32], new_mu: &[f32], old_std: &[f32], new_std: &[f32], mask: &[f32]) -> f64 {
+    let a = old_std.len();
+    let parts: Vec<f64> = (
+        old_mu.par_chunks(ROWS_PER_TASK * a),
+        new_mu.par_chunks(ROWS_PER_TASK * a),
+        mask.par_chunks(ROWS_PER_TASK * a),
+    )
+        .into_par_iter()
+        .map(|(old_mu, new_mu, mask)| {
+            let mut kl = 0.0f64;
+            for (i, &m) in mask.iter().enumerate() {
+                if m != 0.0 {
+                    let k = i % a;
+                    let (s0, s1) = (old_std[k] as f64, new_std[k] as f64);
+                    let dm = (old_mu[i] - new_mu[i]) as f64;
+                    kl += (s1 / s0).ln() + (s0 * s0 + dm * dm) / (2.0 * s1 * s1) - 0.5;
+                }
+            }
+            kl
+        })
+        .collect();
+    parts.iter().sum()
+}
 
 fn tensor2(data: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(data, [rows, cols]), device)
@@ -324,13 +373,7 @@ impl Ppo {
         for _ in 0..self.cfg.epochs {
             let order = self.rng.permutation(n);
             for mb in order.chunks(batch).filter(|c| c.len() == batch) {
-                let gather = |src: &[f32], w: usize| -> Vec<f32> {
-                    let mut out = Vec::with_capacity(mb.len() * w);
-                    for &i in mb {
-                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
-                    }
-                    out
-                };
+                let gather = |src: &[f32], w: usize| gather_rows(src, w, mb);
                 let t_forward = std::time::Instant::now();
                 let dev = &self.device;
                 let rows = mb.len();
@@ -363,18 +406,7 @@ impl Ppo {
                 let new_mu = to_vec(mu.inner());
                 let new_std = self.action_std();
                 let mask_v = gather(&ro.masks, a);
-                let mut kl = 0.0f64;
-                for r in 0..rows {
-                    for k in 0..a {
-                        let i = r * a + k;
-                        if mask_v[i] != 0.0 {
-                            let (s0, s1) = (old_std[k] as f64, new_std[k] as f64);
-                            let dm = (old_mu[i] - new_mu[i]) as f64;
-                            kl += (s1 / s0).ln() + (s0 * s0 + dm * dm) / (2.0 * s1 * s1) - 0.5;
-                        }
-                    }
-                }
-                let kl = (kl / rows as f64) as f32;
+                let kl = (sum_kl(&old_mu, &new_mu, &old_std, &new_std, &mask_v) / rows as f64) as f32;
                 if self.cfg.desired_kl > 0.0 {
                     if kl > 2.0 * self.cfg.desired_kl {
                         self.learning_rate = (self.learning_rate / 1.5).max(self.cfg.lr_bounds[0]);
