@@ -449,3 +449,35 @@ impl Ppo {
         stats
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_kl_sum_counts_unmasked_actions_over_every_task() {
+        // 1100 rows of 2 actions: three tasks of 512 rows, the last one partial.
+        let rows = 1100;
+        let (old_std, new_std) = ([0.5f32, 1.0], [0.5f32, 2.0]);
+        let old_mu = vec![0.0f32; rows * 2];
+        let new_mu: Vec<f32> = (0..rows * 2).map(|i| if i % 2 == 0 { 0.25 } else { 0.0 }).collect();
+        let mut mask = vec![1.0f32; rows * 2];
+        mask[2 * 1099 + 1] = 0.0;
+        // Action 0: same std, mean shifted 0.25 → 0.25² / (2 · 0.5²) = 0.125 per row. Action 1:
+        // std 1 → 2, same mean → ln 2 + 1/8 − 1/2 per unmasked row.
+        let want = 0.125 * rows as f64 + (2f64.ln() + 0.125 - 0.5) * (rows - 1) as f64;
+        let got = sum_kl(&old_mu, &new_mu, &old_std, &new_std, &mask);
+        assert!((got - want).abs() < 1e-9 * want, "{got} against {want}");
+    }
+
+    #[test]
+    fn gathered_rows_come_in_the_order_asked() {
+        let src: Vec<f32> = (0..3000).map(|i| i as f32).collect();
+        let rows: Vec<usize> = (0..1000).rev().collect();
+        let got = gather_rows(&src, 3, &rows);
+        assert_eq!(got.len(), 3000);
+        assert_eq!(&got[..6], &[2997.0, 2998.0, 2999.0, 2994.0, 2995.0, 2996.0]);
+        assert_eq!(&got[2997..], &[0.0, 1.0, 2.0]);
+        assert!(gather_rows(&src, 0, &rows).is_empty());
+    }
+}
