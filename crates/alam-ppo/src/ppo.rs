@@ -297,6 +297,7 @@ impl Ppo {
         let (mu, v) = valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
         let mu = to_vec(mu);
         let std = self.action_std();
+        let log_std: Vec<f32> = std.iter().map(|s| s.ln()).collect();
         values.copy_from_slice(&to_vec(v));
         let a = self.actions;
         for r in 0..rows {
@@ -310,7 +311,7 @@ impl Ppo {
                 actions[i] = act;
                 if m != 0.0 {
                     let z = (act - mean) / std[k];
-                    lp += -0.5 * z * z - std[k].ln() - LOG_SQRT_2PI;
+                    lp += -0.5 * z * z - log_std[k] - LOG_SQRT_2PI;
                 }
             }
             log_probs[r] = lp;
