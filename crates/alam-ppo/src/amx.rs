@@ -95,7 +95,6 @@ impl PackedRhs {
             // Every element is written below, so stale ones may stay. The padding is zeroed: a
             // stale NaN there would meet the left operand's zero padding and give NaN.
             data.resize(kp * np, 0);
-            data.truncate(kp * np);
             data.par_chunks_mut(64 * row).enumerate().for_each(|(c, dst)| {
                 for (r, d) in dst.chunks_exact_mut(row).enumerate() {
                     let kk = 2 * (64 * c + r);
