@@ -436,6 +436,25 @@ fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<
     sums
 }
 
+/// The saved output y, `[m, n]` like the gradient, when the backward goes through the ELU.
+fn elu_output(y: Option<&FlexTensor>, elu: bool, (m, n): (usize, usize)) -> Option<FlexTensor> {
+    elu.then(|| {
+        let (y, my, ny) = matrix(y.expect("the ELU's backward reads its output"));
+        assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
+        y
+    })
+}
+
+/// The bias gradient: the blocks' column sums added in block order, the same bits for any
+/// thread count.
+fn sum_in_order<'a>(parts: impl IntoIterator<Item = &'a [f32]>, n: usize) -> FlexTensor {
+    let mut db = vec![0.0f32; n];
+    for p in parts {
+        db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
+    }
+    tensor(db, &[n])
+}
+
 thread_local! {
     /// Each thread's block of dz in [`backward_in_blocks`].
     static DZ_BLOCK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
@@ -455,11 +474,7 @@ fn backward_in_blocks(
     const ROWS: usize = ROW_BLOCK;
     let (g, m, n) = matrix(grad);
     let gs = g.as_slice::<f32>().expect("f32");
-    let y = elu.then(|| {
-        let (y, my, ny) = matrix(y.expect("the ELU's backward reads its output"));
-        assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
-        y
-    });
+    let y = elu_output(y, elu, (m, n));
     let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
     let x = x.map(matrix);
     let w = w.map(matrix);
@@ -508,10 +523,7 @@ fn backward_in_blocks(
     } else {
         (0..blocks).into_par_iter().map(|b| block(b, None)).collect()
     };
-    let mut db = vec![0.0f32; n];
-    for (sums, _) in &parts {
-        db.iter_mut().zip(sums).for_each(|(d, &v)| *d += v);
-    }
+    let db = sum_in_order(parts.iter().map(|(sums, _)| &sums[..]), n);
     let dx = wt.is_some().then(|| {
         // SAFETY: the blocks wrote all `m·k` elements.
         unsafe { dx_buf.set_len(m * k) };
@@ -521,7 +533,7 @@ fn backward_in_blocks(
         let dw_blocks: Vec<Vec<f32>> = parts.into_iter().map(|(_, dw)| dw.expect("each block's dW")).collect();
         tensor(amx::sum_weight_gradients(&dw_blocks, k, n), &[k, n])
     });
-    (dx, dw, tensor(db, &[n]))
+    (dx, dw, db)
 }
 
 /// dz from the output gradient (through the ELU, from its output y, when `elu`) and its column
@@ -529,15 +541,10 @@ fn backward_in_blocks(
 fn output_backward(grad: FlexTensor, y: Option<FlexTensor>, elu: bool) -> (FlexTensor, FlexTensor) {
     let (g, m, n) = matrix(&grad);
     let gs = g.as_slice::<f32>().expect("f32");
-    let y = elu.then(|| {
-        let (y, my, ny) = matrix(y.as_ref().expect("the ELU's backward reads its output"));
-        assert_eq!((m, n), (my, ny), "linear backward: gradient and output shapes");
-        y
-    });
+    let y = elu_output(y.as_ref(), elu, (m, n));
     let ys = y.as_ref().map(|y| y.as_slice::<f32>().expect("f32"));
     // One pass per block of rows: dz = grad·ELU′ (from the output: 1 above zero, y + 1
-    // below) and the block's column sums. The sums are added in block order: the same bias
-    // gradient for any thread count.
+    // below) and the block's column sums.
     let mut dz_buf: Vec<f32> = if elu { Vec::with_capacity(m * n) } else { Vec::new() };
     let partial: Vec<Vec<f32>> = match ys {
         Some(ys) => dz_buf.spare_capacity_mut()[..m * n]
@@ -548,10 +555,7 @@ fn output_backward(grad: FlexTensor, y: Option<FlexTensor>, elu: bool) -> (FlexT
             .collect(),
         None => gs.par_chunks(ROW_BLOCK * n).map(|gb| dz_and_sums(n, gb, None)).collect(),
     };
-    let mut db = vec![0.0f32; n];
-    for p in &partial {
-        db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
-    }
+    let db = sum_in_order(partial.iter().map(|p| &p[..]), n);
     let dz = if elu {
         // SAFETY: the blocks wrote all `m·n` elements.
         unsafe { dz_buf.set_len(m * n) };
@@ -559,7 +563,7 @@ fn output_backward(grad: FlexTensor, y: Option<FlexTensor>, elu: bool) -> (FlexT
     } else {
         g
     };
-    (dz, tensor(db, &[n]))
+    (dz, db)
 }
 
 /// dz·Wᵀ: the input gradient.
