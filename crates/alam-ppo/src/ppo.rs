@@ -42,7 +42,8 @@ pub struct PpoConfig {
     pub max_grad_norm: f32,
     /// The update's matrix products: `f32`, `bf16` (bf16 operands and f32 sums on Intel AMX, as
     /// mixed-precision training on GPUs) or `auto` (bf16 where the CPU has AMX-BF16). Acting
-    /// and evaluation always multiply in f32.
+    /// in the rollout ([`Ppo::act`], [`Ppo::values`]) multiplies the same way; evaluation's
+    /// deterministic actions always in f32.
     pub matmul: Matmul,
     /// Networks.
     pub network: NetworkConfig,
@@ -288,13 +289,15 @@ impl Ppo {
 
     /// Samples actions for a batch of (normalised) observations: a = (μ + σ·ε) ⊙ mask. Writes
     /// actions, their log-probabilities over the unmasked dimensions, the means and values.
+    /// The products run as the update's ([`PpoConfig::matmul`]), so the means and values are
+    /// those the update computes before its first step.
     pub fn act(&mut self, obs: &[f32], privileged: &[f32], mask: &[f32], out: ActOutput) {
         let ActOutput { actions, log_probs, means, values } = out;
         let rows = obs.len() / self.obs;
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        let (mu, v) = valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
+        let (mu, v) = with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p));
         let mu = to_vec(mu);
         let std = self.action_std();
         let log_std: Vec<f32> = std.iter().map(|s| s.ln()).collect();
@@ -350,13 +353,13 @@ impl Ppo {
         }
     }
 
-    /// V(s) for a batch (used to bootstrap the rollout's last step).
+    /// V(s) for a batch (used to bootstrap the rollout's last step), in the update's precision.
     pub fn values(&self, obs: &[f32], privileged: &[f32]) -> Vec<f32> {
         let rows = obs.len() / self.obs;
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        to_vec(valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p).1)
+        to_vec(with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p)).1)
     }
 
     /// The PPO update over a rollout whose returns and advantages are computed.

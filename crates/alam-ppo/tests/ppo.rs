@@ -318,3 +318,34 @@ fn the_fused_linear_layer_in_bf16_is_burns_linear_of_the_bf16_operands() {
         }
     }
 }
+
+#[test]
+fn the_rollout_acts_with_the_updates_products_and_eval_in_f32() {
+    use alam_ppo::ppo::ActOutput;
+    if !alam_ppo::amx::available() {
+        eprintln!("skipped: this CPU has no AMX-BF16");
+        return;
+    }
+    let (rows, obs_dim, actions) = (300, 20, 4);
+    let mut rng = alam_ppo::rng::LearnerRng::new(5);
+    let obs: Vec<f32> = (0..rows * obs_dim).map(|_| rng.normal()).collect();
+    let mask = vec![1.0f32; rows * actions];
+    let means_of = |matmul: Matmul| {
+        let cfg = PpoConfig { matmul, ..small(8) };
+        let mut ppo = alam_ppo::Ppo::new(cfg, obs_dim, 0, actions, 3, device());
+        let (mut a, mut lp, mut means, mut v) =
+            (vec![0.0; rows * actions], vec![0.0; rows], vec![0.0; rows * actions], vec![0.0; rows]);
+        ppo.act(&obs, &[], &mask, ActOutput { actions: &mut a, log_probs: &mut lp, means: &mut means, values: &mut v });
+        let mut eval = vec![0.0; rows * actions];
+        ppo.act_mean(&obs, &[], &mask, &mut eval);
+        (means, v, eval)
+    };
+    let (bf16, f32) = (means_of(Matmul::Bf16), means_of(Matmul::F32));
+    // The same seed gives the same network; only the products differ.
+    assert_eq!(bf16.2, f32.2, "evaluation's deterministic actions are f32 whatever the update uses");
+    assert_eq!(f32.0, f32.2, "with f32 products the rollout's means are evaluation's");
+    assert!(bf16.0 != f32.0 && bf16.1 != f32.1, "the rollout ignored matmul = bf16");
+    for (b, f) in bf16.0.iter().chain(&bf16.1).zip(f32.0.iter().chain(&f32.1)) {
+        assert!((b - f).abs() <= 2e-2 * f.abs().max(1.0), "bf16 {b} against f32 {f}");
+    }
+}
