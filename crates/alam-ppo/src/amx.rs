@@ -5,7 +5,7 @@
 //! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] is the
 //! only caller, and only where [`crate::fused::Matmul`] asks for it.
 
-use std::cell::{Cell, RefCell};
+use std::cell::Cell;
 use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
@@ -136,8 +136,8 @@ unsafe fn interleave(d: &mut [u16], r0: &[f32], r1: &[f32]) {
 }
 
 thread_local! {
-    /// Each thread's packed block of the left operand.
-    static LHS: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
+    /// Each thread's packed block of the left operand (taken and put back, as [`RHS`]).
+    static LHS: Cell<Vec<u16>> = const { Cell::new(Vec::new()) };
     /// Each thread's packed right operand of a weight-gradient block.
     static RHS: Cell<Vec<u16>> = const { Cell::new(Vec::new()) };
 }
@@ -201,16 +201,16 @@ pub fn matmul_rows(
     assert!(available(), "AMX-BF16 products on a CPU without them");
     assert_eq!(lhs.len(), m * rhs.k, "matmul: left operand size");
     assert!(rows.end <= m && out.len() == rows.len() * rhs.n, "matmul: output rows");
-    LHS.with_borrow_mut(|a| {
-        let padded = rows.len().next_multiple_of(BLOCK);
-        a.resize(padded * rhs.kp, 0);
-        // SAFETY: `available` checked AVX-512 and AMX, and the kernel's reads and writes stay in
-        // the slices (sizes checked above).
-        unsafe {
-            pack_lhs(a, lhs, transposed, m, rhs.k, rhs.kp, rows.clone());
-            tiles(out.as_mut_ptr().cast(), rows.len(), a, rhs);
-        }
-    });
+    let mut a = LHS.take();
+    let padded = rows.len().next_multiple_of(BLOCK);
+    a.resize(padded * rhs.kp, 0);
+    // SAFETY: `available` checked AVX-512 and AMX, and the kernel's reads and writes stay in
+    // the slices (sizes checked above).
+    unsafe {
+        pack_lhs(&mut a, lhs, transposed, m, rhs.k, rhs.kp, rows.clone());
+        tiles(out.as_mut_ptr().cast(), rows.len(), &a, rhs);
+    }
+    LHS.set(a);
 }
 
 /// One block's xᵀ·dz, x `[r, m]` and dz `[r, n]`, transposed (`[n, m]`, as dzᵀ·x) where dz is

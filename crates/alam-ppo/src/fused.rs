@@ -10,7 +10,7 @@
 //! where the backward does all of a block's work at once. [`crate::modules`] is the only
 //! caller; tests hold both to burn's own ops for equal values and gradients.
 
-use std::cell::{Cell, RefCell};
+use std::cell::Cell;
 use std::mem::MaybeUninit;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -456,8 +456,11 @@ fn sum_in_order<'a>(parts: impl IntoIterator<Item = &'a [f32]>, n: usize) -> Fle
 }
 
 thread_local! {
-    /// Each thread's block of dz in [`backward_in_blocks`].
-    static DZ_BLOCK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// Each thread's block of dz in [`backward_in_blocks`]: taken, and put back when the block
+    /// is done. The weight gradient packs in parallel inside a block, and a thread waiting
+    /// there runs other blocks, which then take a buffer of their own (a `RefCell` borrowed
+    /// across that wait would panic).
+    static DZ_BLOCK: Cell<Vec<f32>> = const { Cell::new(Vec::new()) };
 }
 
 /// The whole backward with bf16 products, one task per block of [`ROW_BLOCK`] rows:
@@ -495,7 +498,8 @@ fn backward_in_blocks(
     let block = |b: usize, dx: Option<&mut [MaybeUninit<f32>]>| -> (Vec<f32>, Option<Vec<f32>>) {
         let r = b * ROWS..m.min((b + 1) * ROWS);
         let gb = &gs[r.start * n..r.end * n];
-        DZ_BLOCK.with_borrow_mut(|buf| {
+        let mut buf = DZ_BLOCK.take();
+        let (sums, dw) = {
             let (sums, dz) = match ys {
                 Some(ys) => {
                     buf.resize(r.len() * n, 0.0);
@@ -510,7 +514,9 @@ fn backward_in_blocks(
             }
             let dw = xs.map(|xs| amx::weight_gradient_block(&xs[r.start * k..r.end * k], dz, k, n));
             (sums, dw)
-        })
+        };
+        DZ_BLOCK.set(buf);
+        (sums, dw)
     };
     let blocks = m.div_ceil(ROWS);
     let mut dx_buf: Vec<f32> = Vec::with_capacity(if wt.is_some() { m * k } else { 0 });

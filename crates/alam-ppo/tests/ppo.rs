@@ -240,10 +240,11 @@ fn the_fused_linear_layer_equals_burns_linear_in_value_and_gradients() {
 }
 
 #[test]
-fn the_fused_linear_layer_gives_the_same_bits_on_one_or_two_threads() {
+fn the_fused_linear_layer_gives_the_same_bits_on_one_two_or_sixty_four_threads() {
     use alam_ppo::fused::linear;
     let device = device();
-    let (rows, input, output) = (2001, 96, 128); // past the multi-threaded matrix multiply threshold
+    // Past the multi-threaded matrix multiply threshold; 79 row blocks of the backward.
+    let (rows, input, output) = (20001, 96, 128);
     let mut rng = alam_ppo::rng::LearnerRng::new(9);
     let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
     let (xs, ws, bs) = (draw(rows * input), draw(input * output), draw(output));
@@ -265,7 +266,13 @@ fn the_fused_linear_layer_gives_the_same_bits_on_one_or_two_threads() {
     for matmul in [Matmul::F32, Matmul::Auto] {
         let on =
             |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(matmul));
-        assert!(on(1) == on(2), "the fused linear layer ({matmul:?} products) depends on the thread count");
+        let one = on(1);
+        assert!(one == on(2), "the fused linear layer ({matmul:?} products) depends on the thread count");
+        // More workers than cores: a task that waits inside a block's nested parallel packing
+        // steals other blocks, which must not find that block's thread-local buffers in use.
+        for _ in 0..20 {
+            assert!(one == on(64), "the fused linear layer ({matmul:?} products) on sixty-four threads");
+        }
     }
 }
 
