@@ -117,12 +117,15 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
                 run.config_path().display()
             );
         }
+        saved.check_machine().map_err(anyhow::Error::msg)?;
         saved
     } else {
         let mut cfg = given.unwrap_or_else(TrainConfig::embedded_default);
         if let Some(seed) = a.seed {
             cfg.seed = seed;
         }
+        // Before the run folder is written: a config this machine cannot run leaves nothing behind.
+        cfg.check_machine().map_err(anyhow::Error::msg)?;
         run.prepare_fresh(&cfg, a.force).map_err(|e| anyhow::anyhow!("--out {e}"))?;
         cfg
     };

@@ -299,3 +299,35 @@ fn locomotion_reward_rises_over_sixty_iterations() {
     assert!(r1 > 2.0 * r0, "reward {r0} → {r1}");
     assert!(l1 > 2.0 * l0, "episode length {l0} → {l1}");
 }
+
+/// `alam train` as on a CPU without AMX-BF16, whatever this one has.
+fn alam_without_amx(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_alam")).env("ALAM_AMX", "off").args(args).output().expect("runs alam")
+}
+
+#[test]
+fn without_amx_bf16_is_refused_and_auto_trains_exactly_as_f32() {
+    let dir = scratch("no-amx");
+    let smoke = std::fs::read_to_string(repo("configs/smoke.toml")).unwrap();
+    assert_eq!(smoke.matches("matmul = \"auto\"").count(), 2, "smoke.toml sets both PPO stages to auto");
+    let bf16 = write(&dir, "bf16.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"bf16\""));
+    let f32 = write(&dir, "f32.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"f32\""));
+    let refused = dir.join("refused");
+    assert_clean_error(
+        &alam_without_amx(&["train", "--config", &bf16, "--out", refused.to_str().unwrap()]),
+        "locomotion.ppo.matmul = \"bf16\" needs a CPU with AMX-BF16",
+    );
+    assert!(!refused.exists(), "nothing written for a config this machine cannot run");
+    // `auto` without AMX is f32: the same weights, bit for bit, as a config asking for f32.
+    let (auto, plain) = (dir.join("auto"), dir.join("f32"));
+    ok(&alam_without_amx(&["train", "--config", &repo("configs/smoke.toml"), "--out", auto.to_str().unwrap()]));
+    ok(&alam(&["train", "--config", &f32, "--out", plain.to_str().unwrap()]));
+    // The exported weights (the checkpoints' parameter ids are random): the locomotion policy
+    // with its adaptation module, and the manipulation policy.
+    let export = |run: &Path| {
+        ok(&alam(&["export-weights", "--run", run.to_str().unwrap(), "--format", "safetensors"]));
+        let read = |name: &str| std::fs::read(run.join("export").join(name)).unwrap();
+        [read("locomotion.safetensors"), read("manipulation.safetensors")]
+    };
+    assert!(export(&auto) == export(&plain), "auto without AMX trained other weights than f32");
+}

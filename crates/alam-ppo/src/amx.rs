@@ -18,11 +18,19 @@ const TILE_K: usize = 32;
 /// Rows and columns of C computed by one 2 × 2 block of accumulator tiles.
 const BLOCK: usize = 2 * TILE;
 
-/// Whether this CPU and kernel run AMX-BF16 (detected, and the tile state requested from the
-/// kernel, once per process).
+/// The environment variable that, set to `off` (or `0`, `false`, `no`), keeps alam off AMX: it
+/// then runs as on a CPU without AMX-BF16 (`auto` multiplies in f32, `bf16` is refused).
+pub const ENV_SWITCH: &str = "ALAM_AMX";
+
+/// Whether this CPU and kernel run AMX-BF16 and [`ENV_SWITCH`] does not turn it off (read,
+/// detected, and the tile state requested from the kernel, once per process).
 pub fn available() -> bool {
     static AVAILABLE: OnceLock<bool> = OnceLock::new();
-    *AVAILABLE.get_or_init(detect)
+    *AVAILABLE.get_or_init(|| {
+        let off = std::env::var(ENV_SWITCH)
+            .is_ok_and(|v| matches!(v.trim().to_ascii_lowercase().as_str(), "off" | "0" | "false" | "no"));
+        !off && detect()
+    })
 }
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]

@@ -200,6 +200,17 @@ impl TrainConfig {
         toml::to_string(self).expect("the config serialises")
     }
 
+    /// Checks what the config asks of this machine: `bf16` products need AMX-BF16. The error
+    /// names the key path.
+    pub fn check_machine(&self) -> Result<(), String> {
+        for (key, stage) in
+            [("locomotion.ppo.matmul", &self.locomotion), ("manipulation.ppo.matmul", &self.manipulation)]
+        {
+            stage.ppo.matmul.check(key)?;
+        }
+        Ok(())
+    }
+
     /// Checks every range; the error names the key path.
     pub fn validate(&self) -> Result<(), String> {
         self.task.validate().map_err(|e| format!("task.{e}"))?;

@@ -230,9 +230,7 @@ pub fn train(
     opts: &TrainOptions,
     progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
-    for (key, stage) in [("locomotion.ppo.matmul", &cfg.locomotion), ("manipulation.ppo.matmul", &cfg.manipulation)] {
-        stage.ppo.matmul.check(key).map_err(TrainError::Unsupported)?;
-    }
+    cfg.check_machine().map_err(TrainError::Unsupported)?;
     let pool = alam_sim::worker_pool(opts.threads).map_err(TaskError::from)?;
     pool.install(|| train_on_current_pool(model, cfg, opts, progress))
 }
