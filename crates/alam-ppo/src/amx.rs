@@ -239,11 +239,12 @@ pub fn weight_gradient_block(x: &[f32], dz: &[f32], m: usize, n: usize) -> Vec<f
 
 /// The sum of [`weight_gradient_block`]s in their order, as `[m, n]`. Each element adds the
 /// blocks in order whichever thread sums it, so the bits do not depend on the thread count.
-pub fn sum_weight_gradients(blocks: &[Vec<f32>], m: usize, n: usize) -> Vec<f32> {
+pub fn sum_weight_gradients<'a>(blocks: impl IntoIterator<Item = &'a [f32]>, m: usize, n: usize) -> Vec<f32> {
     const CHUNK: usize = 4096;
+    let blocks: Vec<&[f32]> = blocks.into_iter().collect();
     let mut sum = vec![0.0f32; m * n];
     sum.par_chunks_mut(CHUNK).enumerate().for_each(|(c, dst)| {
-        for b in blocks {
+        for b in &blocks {
             dst.iter_mut().zip(&b[c * CHUNK..]).for_each(|(s, &v)| *s += v);
         }
     });
@@ -392,7 +393,7 @@ mod tests {
                 weight_gradient_block(&x[r.start * m..r.end * m], &dz[r.start * n..r.end * n], m, n)
             })
             .collect();
-        sum_weight_gradients(&blocks, m, n)
+        sum_weight_gradients(blocks.iter().map(|b| &b[..]), m, n)
     }
 
     #[test]

@@ -7,8 +7,9 @@
 //! 1 for y > 0, y + 1 below. The linear layer works in blocks of rows that stay in cache: each
 //! block's product, then its bias and ELU; backward, dz and the bias sums in one pass. Its
 //! products run in f32 (gemm) or, inside [`with_matmul`], in bf16 on Intel AMX ([`crate::amx`]),
-//! where the backward does all of a block's work at once. [`crate::modules`] is the only
-//! caller; tests hold both to burn's own ops for equal values and gradients.
+//! where the backward does all of a block's work at once. [`crate::modules`] and
+//! [`crate::fused_mlp`] (which runs a whole MLP with the same per-block arithmetic) are the
+//! callers; tests hold both to burn's own ops for equal values and gradients.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;
@@ -111,7 +112,7 @@ fn exp_nonpositive(x: f32) -> f32 {
     p * f32::from_bits(k_bits.wrapping_add(127) << 23)
 }
 
-fn contiguous_f32(t: &FlexTensor) -> (FlexTensor, burn::tensor::Shape) {
+pub(crate) fn contiguous_f32(t: &FlexTensor) -> (FlexTensor, burn::tensor::Shape) {
     assert_eq!(t.dtype(), DType::F32, "the fused ELU runs on f32 tensors");
     let t = t.to_contiguous();
     let shape = t.layout().shape().clone();
@@ -241,7 +242,7 @@ pub fn with_matmul<R>(matmul: Matmul, f: impl FnOnce() -> R) -> R {
     f()
 }
 
-fn bf16_products() -> bool {
+pub(crate) fn bf16_products() -> bool {
     BF16_PRODUCTS.get()
 }
 
@@ -287,9 +288,9 @@ pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool) -> Tensor<2> {
 /// Rows per parallel task of the row-wise passes: a block of activations (256 × 256 floats is
 /// 256 KiB) stays in a core's L2 cache between the matrix multiply that writes it and the
 /// pass that adds the bias and applies the ELU.
-const ROW_BLOCK: usize = 256;
+pub(crate) const ROW_BLOCK: usize = 256;
 
-fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
+pub(crate) fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
     let (t, shape) = contiguous_f32(t);
     assert_eq!(shape.num_dims(), 2, "the fused linear layer takes matrices, got shape {shape:?}");
     (t, shape[0], shape[1])
@@ -348,13 +349,26 @@ fn matmul(lhs: &[f32], lhs_t: bool, rhs: &[f32], rhs_t: bool, m: usize, k: usize
     out
 }
 
-fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
+pub(crate) fn tensor(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(v, shape.to_vec()))
 }
 
 #[inline(always)]
 fn elu_scalar(z: f32) -> f32 {
     if z > 0.0 { z } else { exp_nonpositive(z) - 1.0 }
+}
+
+/// Adds `bias` to every row of the block `yb` and applies the ELU when `elu`, in place.
+pub(crate) fn bias_and_elu(yb: &mut [f32], bias: &[f32], elu: bool) {
+    wide!({
+        for row in yb.chunks_exact_mut(bias.len()) {
+            if elu {
+                row.iter_mut().zip(bias).for_each(|(y, &b)| *y = elu_scalar(*y + b));
+            } else {
+                row.iter_mut().zip(bias).for_each(|(y, &b)| *y += b);
+            }
+        }
+    })
 }
 
 impl FusedLinear for Flex {
@@ -377,16 +391,7 @@ impl FusedLinear for Flex {
                     None => gemm_into(yb, xb, false, ws, false, (rows, k, n), gemm::Parallelism::None),
                 }
                 // SAFETY: the product initialised the block.
-                let yb = unsafe { &mut *(yb as *mut [MaybeUninit<f32>] as *mut [f32]) };
-                wide!({
-                    for row in yb.chunks_exact_mut(n) {
-                        if elu {
-                            row.iter_mut().zip(bias).for_each(|(y, &b)| *y = elu_scalar(*y + b));
-                        } else {
-                            row.iter_mut().zip(bias).for_each(|(y, &b)| *y += b);
-                        }
-                    }
-                })
+                bias_and_elu(unsafe { &mut *(yb as *mut [MaybeUninit<f32>] as *mut [f32]) }, bias, elu);
             },
         );
         // SAFETY: the blocks cover all `m·n` elements.
@@ -416,7 +421,7 @@ impl FusedLinearBackward for Flex {
 /// One block of rows of the output gradient `gb` (rows of `n`): its column sums, and with
 /// `elu_out` = (the output's block, dz's block) dz = grad·ELU′ (from the output: 1 above zero,
 /// y + 1 below) and the sums of dz. Without it dz is the gradient itself.
-fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>) -> Vec<f32> {
+pub(crate) fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>) -> Vec<f32> {
     let mut sums = vec![0.0f32; n];
     wide!({
         match elu_out {
@@ -447,7 +452,7 @@ fn elu_output(y: Option<&FlexTensor>, elu: bool, (m, n): (usize, usize)) -> Opti
 
 /// The bias gradient: the blocks' column sums added in block order, the same bits for any
 /// thread count.
-fn sum_in_order<'a>(parts: impl IntoIterator<Item = &'a [f32]>, n: usize) -> FlexTensor {
+pub(crate) fn sum_in_order<'a>(parts: impl IntoIterator<Item = &'a [f32]>, n: usize) -> FlexTensor {
     let mut db = vec![0.0f32; n];
     for p in parts {
         db.iter_mut().zip(p).for_each(|(d, &v)| *d += v);
@@ -536,8 +541,8 @@ fn backward_in_blocks(
         tensor(dx_buf, &[m, k])
     });
     let dw = xs.map(|_| {
-        let dw_blocks: Vec<Vec<f32>> = parts.into_iter().map(|(_, dw)| dw.expect("each block's dW")).collect();
-        tensor(amx::sum_weight_gradients(&dw_blocks, k, n), &[k, n])
+        let dw_blocks = parts.iter().map(|(_, dw)| &dw.as_ref().expect("each block's dW")[..]);
+        tensor(amx::sum_weight_gradients(dw_blocks, k, n), &[k, n])
     });
     (dx, dw, db)
 }

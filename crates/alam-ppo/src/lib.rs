@@ -7,6 +7,7 @@ pub mod block_cache;
 pub mod checkpoint;
 pub mod env;
 pub mod fused;
+pub mod fused_mlp;
 pub mod modules;
 pub mod normalizer;
 pub mod onnx;

@@ -45,12 +45,8 @@ impl Mlp {
     }
 
     /// Applies the network to a batch `[rows, input]`.
-    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        let n = self.layers.len();
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = crate::fused::linear(x, layer, i + 1 < n);
-        }
-        x
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        crate::fused_mlp::mlp(x, &self.layers)
     }
 }
 

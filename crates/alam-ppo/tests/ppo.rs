@@ -356,3 +356,61 @@ fn the_rollout_acts_with_the_updates_products_and_eval_in_f32() {
         assert!((b - f).abs() <= 2e-2 * f.abs().max(1.0), "bf16 {b} against f32 {f}");
     }
 }
+
+#[test]
+fn the_fused_mlp_gives_the_layer_by_layer_values_and_gradients_bit_for_bit() {
+    use alam_ppo::fused::linear;
+    use alam_ppo::fused_mlp::mlp;
+    if !alam_ppo::amx::available() {
+        eprintln!("skipped: this CPU has no AMX-BF16");
+        return;
+    }
+    let device = device();
+    let mut rng = alam_ppo::rng::LearnerRng::new(21);
+    // Three and four layers; partial row blocks; widths on and off the tile edges; the default
+    // config's actor on a mini-batch.
+    for (rows, sizes) in [(700, vec![77, 96, 45, 12]), (530, vec![40, 64, 33]), (6144, vec![81, 256, 128, 64, 12])] {
+        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
+        let data = |v: Vec<f32>, shape: Vec<usize>| TensorData::new(v, shape);
+        let x = Tensor::<2>::from_data(data(draw(rows * sizes[0]), vec![rows, sizes[0]]), &device).require_grad();
+        let layers: Vec<burn::nn::Linear> = sizes
+            .windows(2)
+            .map(|w| burn::nn::Linear {
+                weight: Param::from_tensor(Tensor::from_data(data(draw(w[0] * w[1]), vec![w[0], w[1]]), &device)),
+                bias: Some(Param::from_tensor(Tensor::from_data(data(draw(w[1]), vec![w[1]]), &device))),
+            })
+            .collect();
+        let out = *sizes.last().unwrap();
+        let c = Tensor::<2>::from_data(data(draw(rows * out), vec![rows, out]), &device);
+        let run = |fused: bool| {
+            with_matmul(Matmul::Bf16, || {
+                let n = layers.len();
+                let y = if fused {
+                    mlp(x.clone(), &layers)
+                } else {
+                    layers.iter().enumerate().fold(x.clone(), |x, (i, l)| linear(x, l, i + 1 < n))
+                };
+                let grads = (y.clone() * c.clone()).sum().backward();
+                let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+                let mut all = vec![v(y.inner()), v(x.grad(&grads).unwrap())];
+                for l in &layers {
+                    all.push(v(l.weight.val().grad(&grads).unwrap()));
+                    let b = l.bias.as_ref().unwrap().val().grad(&grads).unwrap();
+                    all.push(b.into_data().try_to_vec::<f32>().unwrap());
+                }
+                all
+            })
+        };
+        let on = |threads, fused| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(fused))
+        };
+        let layer_by_layer = on(2, false);
+        assert!(layer_by_layer.iter().flatten().all(|v| v.is_finite()));
+        assert!(on(2, true) == layer_by_layer, "{sizes:?}: the fused MLP differs from its layers");
+        assert!(on(1, true) == layer_by_layer, "{sizes:?}: the fused MLP on one thread");
+        // Oversubscribed: blocks run inside other blocks' nested parallel packing.
+        for _ in 0..5 {
+            assert!(on(64, true) == layer_by_layer, "{sizes:?}: the fused MLP on sixty-four threads");
+        }
+    }
+}
