@@ -2,8 +2,8 @@
 //! later): each tile instruction does 16 × 16 × 32 multiply-adds, so on the PPO update's shapes
 //! a product takes about a third of the time of the f32 AVX-512 kernels. The operands are
 //! rounded to bf16 (8 significant bits, round to nearest even) and every sum is exact f32
-//! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] is the
-//! only caller, and only where [`crate::fused::Matmul`] asks for it.
+//! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] and
+//! [`crate::fused_mlp`] are the callers, and only where [`crate::fused::Matmul`] asks for it.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;

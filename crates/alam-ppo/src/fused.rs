@@ -421,7 +421,7 @@ impl FusedLinearBackward for Flex {
 /// One block of rows of the output gradient `gb` (rows of `n`): its column sums, and with
 /// `elu_out` = (the output's block, dz's block) dz = grad·ELU′ (from the output: 1 above zero,
 /// y + 1 below) and the sums of dz. Without it dz is the gradient itself.
-pub(crate) fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>) -> Vec<f32> {
+fn dz_and_sums(n: usize, gb: &[f32], elu_out: Option<(&[f32], &mut [MaybeUninit<f32>])>) -> Vec<f32> {
     let mut sums = vec![0.0f32; n];
     wide!({
         match elu_out {
@@ -468,6 +468,34 @@ thread_local! {
     static DZ_BLOCK: Cell<Vec<f32>> = const { Cell::new(Vec::new()) };
 }
 
+/// One layer's backward on one block of rows with bf16 products, from the gradient `g` at its
+/// output (rows of `n`): dz (through the ELU from the output's block `y` when given, else `g`
+/// itself; in `dz_buf`), its column sums, dx = dz·Wᵀ into the given block (Wᵀ packed, `[n, k]`),
+/// and with the input's block `x` this block's part of dW = xᵀ·dz.
+pub(crate) fn block_backward(
+    g: &[f32],
+    y: Option<&[f32]>,
+    x: Option<&[f32]>,
+    dx: Option<(&amx::PackedRhs, &mut [MaybeUninit<f32>])>,
+    dz_buf: &mut Vec<f32>,
+    (k, n): (usize, usize),
+) -> (Vec<f32>, Option<Vec<f32>>) {
+    let rows = g.len() / n;
+    let (sums, dz) = match y {
+        Some(y) => {
+            dz_buf.resize(rows * n, 0.0);
+            // SAFETY: f32 has no invalid bit patterns; `dz_and_sums` writes every element.
+            let dst = unsafe { &mut *(dz_buf.as_mut_slice() as *mut [f32] as *mut [MaybeUninit<f32>]) };
+            (dz_and_sums(n, g, Some((y, dst))), &dz_buf[..])
+        }
+        None => (dz_and_sums(n, g, None), g),
+    };
+    if let Some((wt, dx)) = dx {
+        amx::matmul_rows(dx, dz, false, rows, wt, 0..rows);
+    }
+    (sums, x.map(|x| amx::weight_gradient_block(x, dz, k, n)))
+}
+
 /// The whole backward with bf16 products, one task per block of [`ROW_BLOCK`] rows:
 /// its dz and bias sums, its rows of dx = dz·Wᵀ, and its part of dW = xᵀ·dz, while the block's
 /// dz is in cache (dz is never written out whole). The blocks' sums are added in block order:
@@ -502,26 +530,17 @@ fn backward_in_blocks(
     });
     let block = |b: usize, dx: Option<&mut [MaybeUninit<f32>]>| -> (Vec<f32>, Option<Vec<f32>>) {
         let r = b * ROWS..m.min((b + 1) * ROWS);
-        let gb = &gs[r.start * n..r.end * n];
         let mut buf = DZ_BLOCK.take();
-        let (sums, dw) = {
-            let (sums, dz) = match ys {
-                Some(ys) => {
-                    buf.resize(r.len() * n, 0.0);
-                    // SAFETY: f32 has no invalid bit patterns; `dz_and_sums` writes every element.
-                    let dst = unsafe { &mut *(buf.as_mut_slice() as *mut [f32] as *mut [MaybeUninit<f32>]) };
-                    (dz_and_sums(n, gb, Some((&ys[r.start * n..r.end * n], dst))), &buf[..])
-                }
-                None => (dz_and_sums(n, gb, None), gb),
-            };
-            if let (Some(dx), Some(wt)) = (dx, &wt) {
-                amx::matmul_rows(dx, dz, false, r.len(), wt, 0..r.len());
-            }
-            let dw = xs.map(|xs| amx::weight_gradient_block(&xs[r.start * k..r.end * k], dz, k, n));
-            (sums, dw)
-        };
+        let part = block_backward(
+            &gs[r.start * n..r.end * n],
+            ys.map(|ys| &ys[r.start * n..r.end * n]),
+            xs.map(|xs| &xs[r.start * k..r.end * k]),
+            wt.as_ref().zip(dx),
+            &mut buf,
+            (k, n),
+        );
         DZ_BLOCK.set(buf);
-        (sums, dw)
+        part
     };
     let blocks = m.div_ceil(ROWS);
     let mut dx_buf: Vec<f32> = Vec::with_capacity(if wt.is_some() { m * k } else { 0 });

@@ -22,7 +22,9 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use crate::amx;
-use crate::fused::{ROW_BLOCK, bf16_products, bias_and_elu, contiguous_f32, dz_and_sums, matrix, sum_in_order, tensor};
+use crate::fused::{
+    ROW_BLOCK, bf16_products, bias_and_elu, block_backward, contiguous_f32, matrix, sum_in_order, tensor,
+};
 
 /// The extension: an MLP of three or four layers (two or three hidden, as the paper's and the
 /// default config's networks) with ELU after every layer but the last, bf16 products;
@@ -225,28 +227,20 @@ fn backward_blocks(
         for l in (0..=last).rev() {
             let Layer { k, n, .. } = layers[l];
             let g: &[f32] = if g_in_buf { &g_buf[..r.len() * n] } else { &gs[r.start * n..r.end * n] };
-            let (sums, dz): (Vec<f32>, &[f32]) = if l < last {
-                dz_buf.resize(r.len() * n, 0.0);
-                // SAFETY: f32 has no invalid bit patterns; `dz_and_sums` writes every element.
-                let dst = unsafe { &mut *(dz_buf.as_mut_slice() as *mut [f32] as *mut [MaybeUninit<f32>]) };
-                (dz_and_sums(n, g, Some((&ys[l][r.start * n..r.end * n], dst))), &dz_buf[..])
-            } else {
-                (dz_and_sums(n, g, None), g)
-            };
+            let y = (l < last).then(|| &ys[l][r.start * n..r.end * n]);
             let input = if l == 0 { &xs[r.start * k..r.end * k] } else { &ys[l - 1][r.start * k..r.end * k] };
-            let dw = amx::weight_gradient_block(input, dz, k, n);
-            if let Some(wt) = &wt[l] {
-                let out = if l == 0 {
-                    // SAFETY: dx holds m rows of k0; rows r are this task's alone.
-                    unsafe { dx_rows.block(&r, k) }
-                } else {
+            let dx = match &wt[l] {
+                // SAFETY: dx holds m rows of k0; rows r are this task's alone.
+                Some(wt) if l == 0 => Some((wt, unsafe { dx_rows.block(&r, k) })),
+                Some(wt) => {
                     next_buf.resize(r.len() * k, 0.0);
                     // SAFETY: f32 has no invalid bit patterns; the product writes every element.
-                    unsafe { &mut *(&mut next_buf[..] as *mut [f32] as *mut [MaybeUninit<f32>]) }
-                };
-                amx::matmul_rows(out, dz, false, r.len(), wt, 0..r.len());
-            }
-            parts.push((sums, dw));
+                    Some((wt, unsafe { &mut *(&mut next_buf[..] as *mut [f32] as *mut [MaybeUninit<f32>]) }))
+                }
+                None => None,
+            };
+            let (sums, dw) = block_backward(g, y, Some(input), dx, &mut dz_buf, (k, n));
+            parts.push((sums, dw.expect("the weight gradient of every layer")));
             std::mem::swap(&mut g_buf, &mut next_buf);
             g_in_buf = true;
         }
