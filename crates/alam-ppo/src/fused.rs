@@ -290,6 +290,11 @@ pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool) -> Tensor<2> {
 /// pass that adds the bias and applies the ELU.
 pub(crate) const ROW_BLOCK: usize = 256;
 
+/// Rows of block `b` of [`ROW_BLOCK`] rows in a batch of `m` (the last block may be short).
+pub(crate) fn block_rows(b: usize, m: usize) -> std::ops::Range<usize> {
+    b * ROW_BLOCK..m.min((b + 1) * ROW_BLOCK)
+}
+
 pub(crate) fn matrix(t: &FlexTensor) -> (FlexTensor, usize, usize) {
     let (t, shape) = contiguous_f32(t);
     assert_eq!(shape.num_dims(), 2, "the fused linear layer takes matrices, got shape {shape:?}");
@@ -529,7 +534,7 @@ fn backward_in_blocks(
         amx::PackedRhs::new(w.as_slice::<f32>().expect("f32"), true, n, k)
     });
     let block = |b: usize, dx: Option<&mut [MaybeUninit<f32>]>| -> (Vec<f32>, Option<Vec<f32>>) {
-        let r = b * ROWS..m.min((b + 1) * ROWS);
+        let r = block_rows(b, m);
         let mut buf = DZ_BLOCK.take();
         let part = block_backward(
             &gs[r.start * n..r.end * n],

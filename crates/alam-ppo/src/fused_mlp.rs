@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::amx;
 use crate::fused::{
-    ROW_BLOCK, bf16_products, bias_and_elu, block_backward, contiguous_f32, matrix, sum_in_order, tensor,
+    ROW_BLOCK, bf16_products, bias_and_elu, block_backward, block_rows, contiguous_f32, matrix, sum_in_order, tensor,
 };
 
 /// The extension: an MLP of three or four layers (two or three hidden, as the paper's and the
@@ -91,16 +91,26 @@ pub fn mlp(x: Tensor<2>, layers: &[Linear]) -> Tensor<2> {
     })
 }
 
-/// One layer's parameters as slices, and its input and output widths.
-struct Layer<'a> {
-    w: &'a [f32],
-    b: &'a [f32],
+/// One layer's parameters (contiguous), and its input and output widths.
+struct Layer {
+    w: FlexTensor,
+    b: FlexTensor,
     k: usize,
     n: usize,
 }
 
-/// The layers of `params` (contiguous copies where needed), checked against the input width.
-fn layers(params: &[FlexTensor], input: usize) -> Vec<(FlexTensor, FlexTensor, usize, usize)> {
+impl Layer {
+    fn w(&self) -> &[f32] {
+        self.w.as_slice().expect("contiguous f32")
+    }
+
+    fn b(&self) -> &[f32] {
+        self.b.as_slice().expect("contiguous f32")
+    }
+}
+
+/// The layers of `params`, checked against the input width.
+fn layers(params: &[FlexTensor], input: usize) -> Vec<Layer> {
     assert!(!params.is_empty() && params.len().is_multiple_of(2), "fused MLP: weight and bias per layer");
     let mut k = input;
     params
@@ -111,15 +121,8 @@ fn layers(params: &[FlexTensor], input: usize) -> Vec<(FlexTensor, FlexTensor, u
             assert_eq!(kw, k, "fused MLP: layer input {kw} against the width before it {k}");
             assert_eq!(b.as_slice::<f32>().expect("f32").len(), n, "fused MLP: bias length");
             k = n;
-            (w, b, kw, n)
+            Layer { w, b, k: kw, n }
         })
-        .collect()
-}
-
-fn as_layers(owned: &[(FlexTensor, FlexTensor, usize, usize)]) -> Vec<Layer<'_>> {
-    owned
-        .iter()
-        .map(|(w, b, k, n)| Layer { w: w.as_slice().expect("f32"), b: b.as_slice().expect("f32"), k: *k, n: *n })
         .collect()
 }
 
@@ -143,18 +146,12 @@ impl Rows {
     }
 }
 
-/// Rows of the block `b` of `m` rows.
-fn block_rows(b: usize, m: usize) -> std::ops::Range<usize> {
-    b * ROW_BLOCK..m.min((b + 1) * ROW_BLOCK)
-}
-
 /// Every layer's output of the MLP on x: one task per block of rows through all the layers.
 fn forward_blocks(x: &FlexTensor, params: &[FlexTensor]) -> Vec<FlexTensor> {
     let (x, m, k) = matrix(x);
     let xs = x.as_slice::<f32>().expect("f32");
-    let owned = layers(params, k);
-    let layers = as_layers(&owned);
-    let packed: Vec<amx::PackedRhs> = layers.iter().map(|l| amx::PackedRhs::new(l.w, false, l.k, l.n)).collect();
+    let layers = layers(params, k);
+    let packed: Vec<amx::PackedRhs> = layers.iter().map(|l| amx::PackedRhs::new(l.w(), false, l.k, l.n)).collect();
     let mut outputs: Vec<Vec<f32>> = layers.iter().map(|l| Vec::with_capacity(m * l.n)).collect();
     let starts: Vec<Rows> = outputs.iter_mut().map(|o| Rows(o.as_mut_ptr())).collect();
     let last = layers.len() - 1;
@@ -167,7 +164,7 @@ fn forward_blocks(x: &FlexTensor, params: &[FlexTensor]) -> Vec<FlexTensor> {
             amx::matmul_rows(out, input, false, r.len(), w, 0..r.len());
             // SAFETY: the product initialised the block.
             let out = unsafe { &mut *(out as *mut [MaybeUninit<f32>] as *mut [f32]) };
-            bias_and_elu(out, layer.b, l < last);
+            bias_and_elu(out, layer.b(), l < last);
             input = out;
         }
     });
@@ -202,8 +199,7 @@ fn backward_blocks(
 ) -> (Option<FlexTensor>, Vec<FlexTensor>) {
     let (x, m, k0) = matrix(x);
     let xs = x.as_slice::<f32>().expect("f32");
-    let owned = layers(params, k0);
-    let layers = as_layers(&owned);
+    let layers = layers(params, k0);
     let last = layers.len() - 1;
     let (g, mg, ng) = matrix(grad);
     assert_eq!((mg, ng), (m, layers[last].n), "fused MLP backward: gradient shape");
@@ -214,7 +210,7 @@ fn backward_blocks(
     let wt: Vec<Option<amx::PackedRhs>> = layers
         .iter()
         .enumerate()
-        .map(|(l, layer)| (l > 0 || x_grad).then(|| amx::PackedRhs::new(layer.w, true, layer.n, layer.k)))
+        .map(|(l, layer)| (l > 0 || x_grad).then(|| amx::PackedRhs::new(layer.w(), true, layer.n, layer.k)))
         .collect();
     let mut dx: Vec<f32> = Vec::with_capacity(if x_grad { m * k0 } else { 0 });
     let dx_rows = Rows(dx.as_mut_ptr());
@@ -225,7 +221,7 @@ fn backward_blocks(
         // The gradient at the current layer's output: the op's own for the last layer.
         let mut g_in_buf = false;
         for l in (0..=last).rev() {
-            let Layer { k, n, .. } = layers[l];
+            let (k, n) = (layers[l].k, layers[l].n);
             let g: &[f32] = if g_in_buf { &g_buf[..r.len() * n] } else { &gs[r.start * n..r.end * n] };
             let y = (l < last).then(|| &ys[l][r.start * n..r.end * n]);
             let input = if l == 0 { &xs[r.start * k..r.end * k] } else { &ys[l - 1][r.start * k..r.end * k] };

@@ -294,10 +294,7 @@ impl Ppo {
     pub fn act(&mut self, obs: &[f32], privileged: &[f32], mask: &[f32], out: ActOutput) {
         let ActOutput { actions, log_probs, means, values } = out;
         let rows = obs.len() / self.obs;
-        let valid = self.model().valid();
-        let device = self.device.clone().inner();
-        let p = self.privileged_tensor(privileged, rows, &device);
-        let (mu, v) = with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p));
+        let (mu, v) = self.rollout_forward(obs, privileged);
         let mu = to_vec(mu);
         let std = self.action_std();
         let log_std: Vec<f32> = std.iter().map(|s| s.ln()).collect();
@@ -355,11 +352,16 @@ impl Ppo {
 
     /// V(s) for a batch (used to bootstrap the rollout's last step), in the update's precision.
     pub fn values(&self, obs: &[f32], privileged: &[f32]) -> Vec<f32> {
+        to_vec(self.rollout_forward(obs, privileged).1)
+    }
+
+    /// Means and values for a batch, without autodiff, with the update's products.
+    fn rollout_forward(&self, obs: &[f32], privileged: &[f32]) -> (Tensor<2>, Tensor<2>) {
         let rows = obs.len() / self.obs;
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        to_vec(with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p)).1)
+        with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p))
     }
 
     /// The PPO update over a rollout whose returns and advantages are computed.
