@@ -17,6 +17,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub enum Which {
     /// Every experiment.
     All,
+    /// Stage 1's locomotion policy alone: falls and command tracking on three legs and four.
+    Locomotion,
     /// §4.2 standing with a moving leg.
     Stand,
     /// §4.3 goal-tracking error.
@@ -63,6 +65,7 @@ impl Which {
     fn experiment(self) -> Option<Experiment> {
         match self {
             Which::All => None,
+            Which::Locomotion => Some(Experiment::Locomotion),
             Which::Stand => Some(Experiment::Stand),
             Which::Tracking => Some(Experiment::Tracking),
             Which::Shuttle => Some(Experiment::Shuttle),
@@ -96,12 +99,12 @@ pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Re
         cfg.set_seed(s);
     }
     cfg.validate().map_err(|e| anyhow::anyhow!("eval settings: {e}"))?;
-    let policy = TrainedPolicy::new(&run)?;
+    let exps = experiments(&a.experiment);
+    let policy = TrainedPolicy::new(&run, exps.iter().any(|&e| e != Experiment::Locomotion))?;
     crate::use_threads(a.threads)?;
     let setup = EvalSetup::nominal(Arc::new(model), policy.task_config()?, None);
     let out = a.out.clone().unwrap_or_else(|| run.join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
-    let exps = experiments(&a.experiment);
     let names: Vec<&str> = exps.iter().map(|e| e.name()).collect();
     let urdf = urdf.map(|p| format!(" --urdf {}", p.display())).unwrap_or_default();
     let command = format!(

@@ -15,6 +15,8 @@ pub struct EvalConfig {
     pub batch_envs: usize,
     /// Envs of the first batch drawn in each experiment's MCAP scene.
     pub scene_envs: usize,
+    /// Stage 1's locomotion policy alone (§3.2): falls and command tracking per leg state.
+    pub locomotion: LocomotionConfig,
     /// §4.2 standing with a moving manipulation leg.
     pub stand: StandConfig,
     /// §4.3 goal-tracking error.
@@ -32,12 +34,36 @@ impl Default for EvalConfig {
         Self {
             batch_envs: 1000,
             scene_envs: 8,
+            locomotion: LocomotionConfig::default(),
             stand: StandConfig::default(),
             tracking: TrackingConfig::default(),
             shuttle: ShuttleConfig::default(),
             radial: RadialConfig::default(),
             far: FarConfig::default(),
         }
+    }
+}
+
+/// Stage 1's eval: the locomotion policy on three legs (the manipulation leg scripted as in
+/// training) and on four, base commands as in training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocomotionConfig {
+    /// Seed.
+    pub seed: u64,
+    /// Three-leg episodes, evenly over FR, FL, RR, RL.
+    pub episodes: usize,
+    /// Four-leg episodes.
+    pub four_leg_episodes: usize,
+    /// Length of an episode, s.
+    pub seconds: f32,
+    /// Tracking errors are averaged from this long after the episode's start, s.
+    pub settle_seconds: f32,
+}
+
+impl Default for LocomotionConfig {
+    fn default() -> Self {
+        Self { seed: 6, episodes: 256, four_leg_episodes: 64, seconds: 20.0, settle_seconds: 1.0 }
     }
 }
 
@@ -178,6 +204,8 @@ impl EvalConfig {
     /// Sets the trial count of every experiment (`--episodes`): stand trials, tracking goals,
     /// shuttle trials, radial trials per goal, far trials per distance.
     pub fn set_episodes(&mut self, n: usize) {
+        self.locomotion.episodes = n;
+        self.locomotion.four_leg_episodes = n.div_ceil(4);
         self.stand.trials = n;
         self.tracking.goals = n;
         self.shuttle.trials = n;
@@ -187,6 +215,7 @@ impl EvalConfig {
 
     /// Sets every experiment's seed (`--seed`).
     pub fn set_seed(&mut self, seed: u64) {
+        self.locomotion.seed = seed;
         self.stand.seed = seed;
         self.tracking.seed = seed;
         self.shuttle.seed = seed;
@@ -201,6 +230,14 @@ impl EvalConfig {
         };
         let count = |k: &str, v: usize| if v >= 1 { Ok(()) } else { Err(format!("{k} must be ≥ 1, got {v}")) };
         count("batch_envs", self.batch_envs)?;
+        count("locomotion.episodes", self.locomotion.episodes)?;
+        pos("locomotion.seconds", self.locomotion.seconds)?;
+        if !(self.locomotion.settle_seconds >= 0.0 && self.locomotion.settle_seconds < self.locomotion.seconds) {
+            return Err(format!(
+                "locomotion.settle_seconds must be in [0, locomotion.seconds), got {}",
+                self.locomotion.settle_seconds
+            ));
+        }
         count("stand.trials", self.stand.trials)?;
         pos("stand.seconds", self.stand.seconds)?;
         pos("stand.stay_put_radius", self.stand.stay_put_radius)?;

@@ -11,6 +11,8 @@ use plotters::style::FontStyle;
 
 use crate::EvalError;
 use crate::far::FarResult;
+use crate::locomotion::{LegSetResult, LocomotionResult};
+use alam_robot::LEG_NAMES;
 use crate::radial::{ANGLES, RadialResult};
 use crate::shuttle::ShuttleResult;
 use crate::stand::StandResult;
@@ -278,9 +280,54 @@ fn far_success(r: &FarResult, root: &Plot) -> DrawResult {
     Ok(())
 }
 
+/// Stage 1's eval: fall rate and velocity tracking error per leg state (FR, FL, RR, RL lifted; four legs).
+fn locomotion_bars(r: &LocomotionResult, root: &Plot) -> DrawResult {
+    let mut sets: Vec<(String, &LegSetResult)> = LEG_NAMES
+        .iter()
+        .filter_map(|&l| r.three_leg.by_leg.as_ref().and_then(|b| b.get(l)).map(|s| (format!("{l} lifted"), s)))
+        .collect();
+    sets.push(("four legs".into(), &r.four_leg));
+    let (top, bottom) = root.split_vertically(FIGURE_SIZE.1 / 2);
+    let n = sets.len() as f32;
+    let labels: Vec<String> = sets.iter().map(|(l, _)| l.clone()).collect();
+    let draw = |area: &Plot, title: &str, y_desc: &str, values: Vec<f32>| -> DrawResult {
+        let hi = values.iter().cloned().fold(0.0f32, f32::max).max(if y_desc == "fall rate" { 1.0 } else { 0.1 });
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, CAPTION)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0f32..n, 0.0f32..hi * 1.1)?;
+        chart
+            .configure_mesh()
+            .x_labels(sets.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let k = x.floor() as usize;
+                if (x - k as f32 - 0.5).abs() < 0.26 { labels.get(k).cloned().unwrap_or_default() } else { String::new() }
+            })
+            .y_desc(y_desc)
+            .draw()?;
+        chart.draw_series(values.iter().enumerate().map(|(k, &v)| {
+            let c = LEG_COLORS.get(k).copied().unwrap_or(RGBColor(120, 120, 120));
+            Rectangle::new([(k as f32 + 0.15, 0.0), (k as f32 + 0.85, v)], c.filled())
+        }))?;
+        Ok(())
+    };
+    draw(&top, "Locomotion policy: fall rate per leg state", "fall rate", sets.iter().map(|(_, s)| s.fall_rate).collect())?;
+    draw(
+        &bottom,
+        "Locomotion policy: mean ‖v_xy^des − v_xy‖ per leg state",
+        "m/s",
+        sets.iter().map(|(_, s)| s.lin_vel_error_mps.unwrap_or(0.0)).collect(),
+    )
+}
+
 /// Writes every figure of the experiments in `results` into `dir`; returns the files.
 pub fn write_all(results: &crate::Results, dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let mut files = Vec::new();
+    if let Some(r) = &results.locomotion {
+        files.push(figure(dir, "locomotion.png", |p| locomotion_bars(r, p))?);
+    }
     if let Some(r) = &results.stand {
         files.push(figure(dir, "stand_com.png", |p| stand_com(r, p))?);
         let d: Vec<f32> = r.trials.iter().flat_map(|t| t.com_path.iter().map(|p| p[0].hypot(p[1]))).collect();

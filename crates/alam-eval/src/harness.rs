@@ -9,13 +9,15 @@ use alam_log::McapLog;
 use alam_ppo::{Runner, Transition, VecEnv};
 use alam_robot::{NUM_JOINTS, RobotModel};
 use alam_sim::{RandomizationConfig, ResetConfig};
-use alam_task::{MANIPULATION_ACTIONS, ManipulationTask, TaskConfig};
-use alam_train::RunDir;
-use alam_train::envs::ManipulationEnv;
-use alam_train::export::{TrainedPolicies, mean_actions};
+use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, TaskConfig};
+use alam_ppo::student::Student;
+use alam_train::envs::{LocomotionEnv, ManipulationEnv};
+use alam_train::{RunDir, Stage};
+use alam_train::export::{TrainedPolicies, load_runner, mean_actions};
 use nalgebra::Vector3;
 
 use crate::EvalError;
+use crate::locomotion::{LocomotionActor, StandStill};
 
 /// The envs of an eval: the run's task with the domain parameters at their nominal values, no
 /// observation noise, and every env starting in the default pose at its origin facing +x.
@@ -31,6 +33,7 @@ impl EvalSetup {
     /// Nominal envs of `task` for `model`, stepped on a pool of `threads` workers (None: the caller's rayon pool).
     pub fn nominal(model: Arc<RobotModel>, mut task: TaskConfig, threads: Option<usize>) -> Self {
         task.obs_noise = 0.0;
+        task.random_initial_episode_length = false;
         task.sim.randomization = RandomizationConfig::none();
         task.sim.reset = ResetConfig::none();
         Self { model, task, threads, env_steps: Arc::default() }
@@ -61,6 +64,18 @@ impl EvalSetup {
         (seconds / self.policy_dt()).round().max(1.0) as usize
     }
 
+    /// Counts `n` env-steps simulated (for progress displays).
+    pub(crate) fn count_env_steps(&self, n: u64) {
+        self.env_steps.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// `n` locomotion envs (stage 1's task) whose episodes last `seconds`: the time-out ends each trial.
+    pub fn locomotion_task(&self, n: usize, seed: u64, seconds: f32) -> Result<LocomotionTask, EvalError> {
+        let mut cfg = self.task.clone();
+        cfg.sim.episode_seconds = seconds;
+        LocomotionTask::new(self.model.clone(), cfg, n, seed, self.threads).map_err(|e| EvalError::Setup(e.to_string()))
+    }
+
     /// `n` envs whose episodes outlast `seconds`, so no time-out restarts a trial.
     pub fn task(&self, n: usize, seed: u64, seconds: f32) -> Result<ManipulationTask, EvalError> {
         let mut cfg = self.task.clone();
@@ -87,6 +102,8 @@ pub trait Policy {
     fn name(&self) -> String;
     /// An agent driving `task`'s envs.
     fn attach(&self, task: ManipulationTask) -> Result<Box<dyn Agent>, EvalError>;
+    /// Its locomotion policy alone, for a batch of `envs` locomotion envs (stage 1's eval).
+    fn locomotion(&self, envs: usize) -> Result<Box<dyn LocomotionActor>, EvalError>;
 }
 
 /// A trained run's policies: the manipulation & base-command policy's mean actions on top of
@@ -96,14 +113,21 @@ pub struct TrainedPolicy {
 }
 
 impl TrainedPolicy {
-    /// The policies of the finished run in `run` (checked now, so a bad run fails early).
-    pub fn new(run: &Path) -> Result<Self, EvalError> {
+    /// The policies of the run in `run`, checked now so a bad run fails early: every stage
+    /// where `manipulation` is set, else the locomotion stage (the adaptation module too
+    /// where it is trained).
+    pub fn new(run: &Path, manipulation: bool) -> Result<Self, EvalError> {
         let dir = RunDir::new(run.to_path_buf());
         if !dir.exists() {
             return Err(EvalError::Setup(format!("--run {}: not a run folder (no config.toml)", run.display())));
         }
-        TrainedPolicies::load(&dir, 1).map_err(|e| EvalError::Setup(format!("--run {}: {e}", run.display())))?;
-        Ok(Self { run: dir })
+        let policy = Self { run: dir };
+        if manipulation {
+            TrainedPolicies::load(&policy.run, 1).map_err(|e| EvalError::Setup(format!("--run {}: {e}", run.display())))?;
+        } else {
+            policy.locomotion(1)?;
+        }
+        Ok(policy)
     }
 
     /// The run's task settings.
@@ -143,6 +167,52 @@ impl Policy for TrainedPolicy {
             env,
             manipulation,
         }))
+    }
+
+    fn locomotion(&self, envs: usize) -> Result<Box<dyn LocomotionActor>, EvalError> {
+        let setup = |e: String| EvalError::Setup(format!("--run {}: {e}", self.run.path.display()));
+        let loco = self.run.require_final(Stage::Locomotion).map_err(setup)?;
+        if self.run.stage_finished(Stage::Adaptation) {
+            let student = Student::from_checkpoints(&loco, &self.run.final_checkpoint(Stage::Adaptation), envs)
+                .map_err(|e| setup(e.to_string()))?;
+            let obs_size = student.obs_size();
+            Ok(Box::new(StudentActor { student, obs: vec![0.0; envs * obs_size], mask: vec![0.0; envs * NUM_JOINTS] }))
+        } else {
+            let runner = load_runner(&loco, envs).map_err(|e| setup(e.to_string()))?;
+            Ok(Box::new(TeacherActor { runner }))
+        }
+    }
+}
+
+/// The deployed locomotion policy: the student on ẑ from its observation history.
+struct StudentActor {
+    student: Student,
+    obs: Vec<f32>,
+    mask: Vec<f32>,
+}
+
+impl LocomotionActor for StudentActor {
+    fn name(&self) -> String {
+        "student: locomotion policy on the adaptation module's ẑ".into()
+    }
+    fn act(&mut self, env: &mut LocomotionEnv, fresh: &[bool], actions: &mut [f32]) {
+        env.observe(&mut self.obs, &mut []);
+        env.action_mask(&mut self.mask);
+        self.student.act(&self.obs, fresh, &self.mask, actions);
+    }
+}
+
+/// The teacher: the locomotion policy on its privileged encoder's z (a run without stage 2 yet).
+struct TeacherActor {
+    runner: Runner,
+}
+
+impl LocomotionActor for TeacherActor {
+    fn name(&self) -> String {
+        "teacher: locomotion policy on privileged observations (no adaptation module yet)".into()
+    }
+    fn act(&mut self, env: &mut LocomotionEnv, _: &[bool], actions: &mut [f32]) {
+        self.runner.act_deterministic(env, actions);
     }
 }
 
@@ -188,6 +258,10 @@ impl Policy for HoldStill {
             a_loc: vec![0.0; n * NUM_JOINTS],
             task,
         }))
+    }
+
+    fn locomotion(&self, _: usize) -> Result<Box<dyn LocomotionActor>, EvalError> {
+        Ok(Box::new(StandStill))
     }
 }
 

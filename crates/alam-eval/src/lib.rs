@@ -8,6 +8,7 @@ pub mod config;
 pub mod far;
 pub mod figures;
 pub mod harness;
+pub mod locomotion;
 pub mod radial;
 pub mod report;
 pub mod shuttle;
@@ -40,6 +41,8 @@ pub enum EvalError {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Experiment {
+    /// Stage 1's locomotion policy alone (§3.2).
+    Locomotion,
     /// §4.2 standing with a moving manipulation leg.
     Stand,
     /// §4.3 goal-tracking error.
@@ -54,14 +57,20 @@ pub enum Experiment {
 
 impl Experiment {
     /// Every experiment, in the paper's order.
-    pub const ALL: [Experiment; 5] =
-        [Experiment::Stand, Experiment::Tracking, Experiment::Shuttle, Experiment::Radial, Experiment::Far];
+    pub const ALL: [Experiment; 6] = [
+        Experiment::Locomotion,
+        Experiment::Stand,
+        Experiment::Tracking,
+        Experiment::Shuttle,
+        Experiment::Radial,
+        Experiment::Far,
+    ];
 
     /// Distance between the drawn envs' origins in its MCAP scene, m: twice its farthest goal
     /// and a margin, so robots never overlap.
     fn scene_spacing(self) -> f32 {
         match self {
-            Experiment::Stand => 1.5,
+            Experiment::Locomotion | Experiment::Stand => 1.5,
             Experiment::Tracking | Experiment::Radial => 12.0,
             Experiment::Shuttle => 6.0,
             Experiment::Far => 22.0,
@@ -71,6 +80,7 @@ impl Experiment {
     /// Its name on the command line and in file names.
     pub fn name(self) -> &'static str {
         match self {
+            Experiment::Locomotion => "locomotion",
             Experiment::Stand => "stand",
             Experiment::Tracking => "tracking",
             Experiment::Shuttle => "shuttle",
@@ -91,6 +101,9 @@ pub struct Results {
     pub policy: String,
     /// The settings.
     pub config: EvalConfig,
+    /// Stage 1's locomotion policy.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub locomotion: Option<locomotion::LocomotionResult>,
     /// §4.2.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub stand: Option<stand::StandResult>,
@@ -133,6 +146,10 @@ pub fn evaluate(
     let batch = cfg.batch_envs;
     for &e in experiments {
         started(e);
+        if e == Experiment::Locomotion {
+            results.locomotion = Some(locomotion::run(setup, policy, &cfg.locomotion, batch)?);
+            continue;
+        }
         let mut scene = if cfg.scene_envs > 0 {
             let path = out.join(format!("{}.mcap", e.name()));
             Some(harness::Scene::create(&path, setup.model(), cfg.scene_envs, e.scene_spacing())?)
@@ -141,6 +158,7 @@ pub fn evaluate(
         };
         let s = scene.as_mut();
         match e {
+            Experiment::Locomotion => unreachable!("run above"),
             Experiment::Stand => results.stand = Some(stand::run(setup, policy, &cfg.stand, batch, s)?),
             Experiment::Tracking => {
                 let goals = alam_task::goals::protocols::tracking(cfg.tracking.goals, cfg.tracking.seed);

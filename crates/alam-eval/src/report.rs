@@ -36,6 +36,10 @@ fn cm(v: Option<f32>) -> String {
     v.map_or("–".into(), |v| format!("{:.2}", v * 100.0))
 }
 
+fn num(v: Option<f32>) -> String {
+    v.map_or("–".into(), |v| format!("{v:.3}"))
+}
+
 fn secs(v: Option<f32>) -> String {
     v.map_or("–".into(), |v| format!("{v:.2}"))
 }
@@ -43,6 +47,12 @@ fn secs(v: Option<f32>) -> String {
 /// One headline figure per row: (metric, value, the paper's figure).
 pub fn headlines(r: &Results) -> Vec<(&'static str, String, &'static str)> {
     let mut rows = Vec::new();
+    if let Some(l) = &r.locomotion {
+        rows.push(("locomotion: three-leg fall rate", format!("{:.3}", l.three_leg.fall_rate), "–"));
+        rows.push(("locomotion: four-leg fall rate", format!("{:.3}", l.four_leg.fall_rate), "–"));
+        rows.push(("locomotion: three-leg ‖v_xy error‖, m/s", num(l.three_leg.lin_vel_error_mps), "–"));
+        rows.push(("locomotion: four-leg ‖v_xy error‖, m/s", num(l.four_leg.lin_vel_error_mps), "–"));
+    }
     if let Some(s) = &r.stand {
         rows.push(("stand: CoM mean distance from start, cm", cm(Some(s.com_mean_distance_m)), "lowest of 4 methods"));
         rows.push(("stand: CoM max distance from start, cm", cm(Some(s.com_max_distance_m)), "–"));
@@ -91,6 +101,34 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(w, "## Summary\n\n| metric | this run | paper (ALaM) |\n|---|---|---|");
     for (m, v, p) in headlines(r) {
         let _ = writeln!(w, "| {m} | {v} | {p} |");
+    }
+    if let Some(l) = &r.locomotion {
+        let _ = writeln!(w, "\n## Locomotion policy alone (§3.2: `locomotion.png`)\n");
+        let _ = writeln!(w, "Actor: {}.\n", l.actor);
+        let _ = writeln!(
+            w,
+            "| legs | episodes | fall rate | mean survival, s | ‖v_xy error‖, m/s | yaw-rate error, rad/s | CoM drift (zero command), cm |"
+        );
+        let _ = writeln!(w, "|---|---|---|---|---|---|---|");
+        let mut row = |name: &str, s: &crate::locomotion::LegSetResult| {
+            let _ = writeln!(
+                w,
+                "| {name} | {} | {:.3} | {:.1} | {} | {} | {} |",
+                s.episodes,
+                s.fall_rate,
+                s.mean_survival_s,
+                num(s.lin_vel_error_mps),
+                num(s.yaw_rate_error_radps),
+                cm(s.com_drift_m)
+            );
+        };
+        row("three (all)", &l.three_leg);
+        for leg in LEG_NAMES {
+            if let Some(s) = l.three_leg.by_leg.as_ref().and_then(|b| b.get(leg)) {
+                row(&format!("three, {leg} lifted"), s);
+            }
+        }
+        row("four", &l.four_leg);
     }
     if let Some(s) = &r.stand {
         let _ = writeln!(w, "\n## Standing with a moving leg (§4.2, Fig. 4: `stand_com.png`, `stand_distance.png`)\n");

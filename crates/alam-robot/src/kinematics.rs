@@ -31,6 +31,16 @@ impl LegKinematics {
         (self.link_poses(q)[2] * Point3::from(self.foot_offset)).coords
     }
 
+    /// Soft position limits [lower, upper] of the hip, thigh and calf joints: the URDF range
+    /// shrunk about its middle to `fraction` of its width (as the simulator's soft limits).
+    pub fn soft_limits(&self, fraction: f32) -> [[f32; 2]; 3] {
+        std::array::from_fn(|k| {
+            let (lo, hi) = (self.joints[k].lower, self.joints[k].upper);
+            let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo) * fraction);
+            [mid - half, mid + half]
+        })
+    }
+
     /// Hip (abduction) joint position in the trunk frame.
     pub fn hip_position(&self) -> Vector3<f32> {
         self.joints[0].origin.translation.vector

@@ -160,6 +160,13 @@ impl BatchSim {
         &self.groups[g].envs[r]
     }
 
+    /// Sets env `i`'s episode clock (policy steps since its episode began), e.g. to start
+    /// the envs at random points of their episodes (rsl_rl's `init_at_random_ep_len`).
+    pub fn set_episode_step(&mut self, i: usize, step: u32) {
+        let (g, r) = self.seat(i);
+        self.groups[g].envs[r].step = step;
+    }
+
     /// All envs in index order.
     pub fn envs(&self) -> impl Iterator<Item = &Env> {
         self.groups.iter().flat_map(|g| g.envs.iter())

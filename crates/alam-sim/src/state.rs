@@ -48,8 +48,8 @@ pub struct RobotState {
     pub center_of_pressure: Option<Vector3<f32>>,
     /// Ground contact of the trunk and each thigh and calf.
     pub body_contact: BodyContacts,
-    /// Number of joints beyond their soft limits.
-    pub joint_limit_violations: u32,
+    /// Joints beyond their soft limits.
+    pub joint_beyond_soft_limit: [bool; NUM_JOINTS],
 }
 
 /// Which non-foot bodies touch the ground.
@@ -141,7 +141,7 @@ impl Default for RobotState {
             total_mass: 0.0,
             center_of_pressure: None,
             body_contact: BodyContacts::default(),
-            joint_limit_violations: 0,
+            joint_beyond_soft_limit: [false; NUM_JOINTS],
         }
     }
 }

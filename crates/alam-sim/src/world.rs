@@ -556,8 +556,7 @@ impl Go1World {
             out.foot_vel_world[leg] = to_na(calf.velocity_at_point(p));
             out.foot_ang_vel_world[leg] = to_na(calf.angvel());
         }
-        out.joint_limit_violations =
-            (0..NUM_JOINTS).filter(|&j| q[j] < l.soft_lower[j] || q[j] > l.soft_upper[j]).count() as u32;
+        out.joint_beyond_soft_limit = std::array::from_fn(|j| q[j] < l.soft_lower[j] || q[j] > l.soft_upper[j]);
         out.foot_force = [Vector3::zeros(); NUM_LEGS];
         out.foot_contact = [false; NUM_LEGS];
         out.center_of_pressure = None;

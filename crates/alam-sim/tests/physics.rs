@@ -276,7 +276,7 @@ fn reading_the_state_of_a_standing_robot_is_self_consistent() {
         assert!((back - s.foot_pos_world[l]).norm() < 1e-5);
         assert!(s.foot_vel_world[l].norm() < 0.01);
     }
-    assert_eq!(s.joint_limit_violations, 0);
+    assert!(!s.joint_beyond_soft_limit.iter().any(|&v| v));
     assert_eq!(s.body_contact.count(), 0);
     // The whole-body CoM sits between the feet, a little below the trunk origin.
     assert!((s.com_base.x).abs() < 0.05 && s.com_base.z < 0.0 && s.com_base.z > -0.1, "{:?}", s.com_base);

@@ -4,9 +4,10 @@ use alam_sim::SimConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::actions::CommandRanges;
+use crate::curriculum::Curriculum;
 use crate::goals::GoalSampling;
 use crate::legs::LegSelection;
-use crate::rewards::{Balance, RewardConstants, RewardWeights};
+use crate::rewards::{Balance, Combine, RewardConstants, RewardWeights};
 use crate::scripted::ScriptedLegConfig;
 
 /// Settings of both tasks.
@@ -33,6 +34,11 @@ pub struct TaskConfig {
     pub command_resample_seconds: f32,
     /// Locomotion training: the scripted manipulation leg.
     pub scripted_leg: ScriptedLegConfig,
+    /// Locomotion training: the scripted leg's reach by training progress.
+    pub curriculum: Curriculum,
+    /// Locomotion training: each env starts at a random point of its first episode (rsl_rl's
+    /// `init_at_random_ep_len`), so time-outs and restarts do not come in step.
+    pub random_initial_episode_length: bool,
     /// Manipulation training: goal sampling.
     pub goals: GoalSampling,
     /// σ's and thresholds of the reward terms.
@@ -41,6 +47,12 @@ pub struct TaskConfig {
     pub scale_rewards_by_dt: bool,
     /// Clip the summed reward at zero from below (legged_gym's `only_positive_rewards`).
     pub only_positive_rewards: bool,
+    /// σ of walk-these-ways' r_pos · exp(r_neg / σ) in place of the sum (the clip is then moot:
+    /// it is never negative); 0: the sum, as the paper writes it.
+    pub negative_reward_sigma: f32,
+    /// Reward added on the step an episode ends in a fall, after the combination (legged_gym's
+    /// `termination` term); 0: none, as in the paper.
+    pub termination_penalty: f32,
     /// Weight overrides of the locomotion terms.
     pub locomotion_rewards: RewardWeights,
     /// Weight overrides of the manipulation & base-command terms.
@@ -60,10 +72,14 @@ impl Default for TaskConfig {
             commands: CommandRanges::default(),
             command_resample_seconds: 10.0,
             scripted_leg: ScriptedLegConfig::default(),
+            curriculum: Curriculum::default(),
+            random_initial_episode_length: true,
             goals: GoalSampling::default(),
             reward_constants: RewardConstants::default(),
             scale_rewards_by_dt: true,
             only_positive_rewards: false,
+            negative_reward_sigma: 0.0,
+            termination_penalty: 0.0,
             locomotion_rewards: RewardWeights::default(),
             manipulation_rewards: RewardWeights::default(),
         }
@@ -89,11 +105,30 @@ impl TaskConfig {
         if self.leg_hysteresis.is_nan() || self.leg_hysteresis < 0.0 {
             return Err(format!("leg_hysteresis must be ≥ 0, got {}", self.leg_hysteresis));
         }
+        self.scripted_leg.validate()?;
+        self.curriculum.validate()?;
+        if !(self.negative_reward_sigma.is_finite() && self.negative_reward_sigma >= 0.0) {
+            return Err(format!("negative_reward_sigma must be ≥ 0, got {}", self.negative_reward_sigma));
+        }
+        if !(self.termination_penalty.is_finite() && self.termination_penalty <= 0.0) {
+            return Err(format!("termination_penalty must be ≤ 0 (a penalty), got {}", self.termination_penalty));
+        }
         let k = &self.reward_constants;
         for (name, v) in [("sigma1", k.sigma1), ("sigma2", k.sigma2), ("sigma_g", k.sigma_g), ("sigma_a", k.sigma_a)] {
             pos(&format!("reward_constants.{name}"), v)?;
         }
         Ok(())
+    }
+
+    /// How the weighted reward terms combine.
+    pub fn combine(&self) -> Combine {
+        if self.negative_reward_sigma > 0.0 {
+            Combine::Multiplicative { sigma: self.negative_reward_sigma }
+        } else if self.only_positive_rewards {
+            Combine::ClipAtZero
+        } else {
+            Combine::Sum
+        }
     }
 
     /// Policy step, s.

@@ -22,7 +22,7 @@ use crate::geometry::{LegStates, ReachSphere};
 use crate::legs::{LegSelector, leg_states, sample_manipulation_leg};
 use crate::obs::{ObsLayout, ObsWriter};
 use crate::rewards::{self, GoalInput, RewardInput, RewardSet};
-use crate::scripted::ScriptedLeg;
+use crate::scripted::{ScriptedLeg, ScriptedLegModel};
 
 /// Errors building a task.
 #[derive(Debug, thiserror::Error)]
@@ -48,6 +48,12 @@ pub struct StepOutput {
     pub fell: Vec<bool>,
     /// Weighted value of each term, env-major (`num_envs × num_terms`).
     pub terms: Vec<f32>,
+    /// The step's episode walked on all four legs (ℓ all ones).
+    pub four_leg: Vec<bool>,
+    /// Policy steps of the step's episode so far (its length where it ended).
+    pub episode_steps: Vec<u32>,
+    /// The plain sum of the weighted terms was negative (what a clip at zero removes).
+    pub negative_sum: Vec<bool>,
 }
 
 impl StepOutput {
@@ -58,6 +64,9 @@ impl StepOutput {
             timeout: vec![false; n],
             fell: vec![false; n],
             terms: vec![0.0; n * terms],
+            four_leg: vec![false; n],
+            episode_steps: vec![0; n],
+            negative_sum: vec![false; n],
         }
     }
 }
@@ -178,10 +187,17 @@ fn build(
     cfg.validate().map_err(TaskError::Config)?;
     let scale = cfg.scale_rewards_by_dt.then(|| cfg.policy_dt());
     let rewards =
-        RewardSet::new(terms, &weights.weights, scale, cfg.only_positive_rewards, key).map_err(TaskError::Config)?;
+        RewardSet::new(terms, &weights.weights, scale, cfg.combine(), key).map_err(TaskError::Config)?;
     let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
     let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
     Ok((rewards, kinematics, sim))
+}
+
+/// Starts env `i` at a random point of its first episode where the config asks for it.
+fn randomize_episode_clock(sim: &mut BatchSim, i: usize, cfg: &TaskConfig, rng: &mut StdRng) {
+    if cfg.random_initial_episode_length {
+        sim.set_episode_step(i, rng.random_range(0..cfg.sim.episode_steps().max(1)));
+    }
 }
 
 fn env_seed(seed: u64, i: usize) -> u64 {
@@ -212,19 +228,22 @@ fn score_envs<const A: usize, E: Scored<A>>(
 ) {
     let dt = cfg.policy_dt();
     let n_terms = rewards.len();
-    let StepOutput { reward, done, timeout, fell, terms } = out;
+    let StepOutput { reward, done, timeout, fell, terms, four_leg, episode_steps, negative_sum } = out;
     sim.install(|| {
         envs.par_iter_mut()
             .zip(reward.par_iter_mut())
             .zip(terms.par_chunks_mut(n_terms))
             .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
+            .zip(four_leg.par_iter_mut().zip(episode_steps.par_iter_mut()).zip(negative_sum.par_iter_mut()))
             .enumerate()
-            .for_each(|(i, (((e, r), term_out), ((d, to), f)))| {
+            .for_each(|(i, ((((e, r), term_out), ((d, to), f)), ((four, len), neg)))| {
                 let s = sim.state(i);
                 let outcome = sim.env(i).outcome;
                 *d = outcome.is_done();
                 *to = matches!(outcome, Outcome::TimeOut | Outcome::Fault);
                 *f = outcome == Outcome::Fall;
+                *len = sim.env(i).step;
+                *neg = false;
                 if outcome == Outcome::Fault {
                     // Nothing of a faulted state reaches a reward or a policy.
                     *r = 0.0;
@@ -232,6 +251,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
                     return;
                 }
                 let (history, command, legs, goal) = e.parts(s, kin);
+                *four = legs.iter().all(|&l| l);
                 let first_contact = history.touchdowns(s, dt);
                 let input = RewardInput {
                     state: s,
@@ -248,7 +268,9 @@ fn score_envs<const A: usize, E: Scored<A>>(
                     dt,
                     k: &cfg.reward_constants,
                 };
-                *r = rewards.evaluate(&input, term_out);
+                let step = rewards.evaluate(&input, term_out);
+                *r = step.total + if *f { cfg.termination_penalty } else { 0.0 };
+                *neg = step.negative_sum;
                 history.advance(s);
                 e.after_step(s, cfg, kin, dt);
             })
@@ -267,6 +289,9 @@ struct LocoEnv {
     command_timer: f32,
     scripted: Option<ScriptedLeg>,
     history: History<NUM_JOINTS>,
+    /// Fixed by [`LocomotionTask::fix_episodes`]: every episode's manipulation leg (None: four
+    /// legs) and whether its base command is zero.
+    fixed: Option<(Option<usize>, bool)>,
 }
 
 /// The locomotion MDP (§3.2): observations of [`ObsLayout::locomotion`], privileged
@@ -279,6 +304,10 @@ pub struct LocomotionTask {
     privileged: ObsLayout,
     rewards: RewardSet,
     kinematics: [LegKinematics; NUM_LEGS],
+    /// Soft joint limits of each leg, for the scripted leg.
+    soft_limits: [[[f32; 2]; 3]; NUM_LEGS],
+    /// The curriculum's reach scale of the scripted leg now.
+    reach_scale: f32,
     q_init: [f32; NUM_JOINTS],
     targets: Vec<[f32; NUM_JOINTS]>,
     out: StepOutput,
@@ -305,9 +334,11 @@ impl LocomotionTask {
                 command_timer: 0.0,
                 scripted: None,
                 history: History::new(sim.state(i)),
+                fixed: None,
             })
             .collect();
         let n_terms = rewards.len();
+        let soft_limits = std::array::from_fn(|l| kinematics[l].soft_limits(cfg.sim.soft_joint_limit));
         let mut task = Self {
             sim,
             envs,
@@ -315,19 +346,44 @@ impl LocomotionTask {
             privileged: ObsLayout::privileged(),
             rewards,
             kinematics,
+            soft_limits,
+            reach_scale: 1.0,
             q_init: default_joint_pose(),
             targets: vec![default_joint_pose(); num_envs],
             out: StepOutput::new(num_envs, n_terms),
             cfg,
         };
-        for i in 0..num_envs {
-            task.begin_episode(i);
+        let Self { sim, envs, cfg, kinematics, soft_limits, .. } = &mut task;
+        for (i, e) in envs.iter_mut().enumerate() {
+            randomize_episode_clock(sim, i, cfg, &mut e.rng);
+            begin_loco_episode(e, sim.state(i), cfg, kinematics, soft_limits);
         }
         Ok(task)
     }
 
-    fn begin_episode(&mut self, i: usize) {
-        begin_loco_episode(&mut self.envs[i], self.sim.state(i), &self.cfg);
+    /// Sets the stage's training progress (iterations done / total, in [0, 1]): the
+    /// curriculum's reach scale of the scripted leg follows it. A new task starts at 1 (full
+    /// reach), as eval and the adaptation stage use it.
+    pub fn set_progress(&mut self, progress: f32) {
+        self.reach_scale = self.cfg.curriculum.reach_scale(progress);
+    }
+
+    /// Fixes env `i`'s episodes, from a new one begun now: the manipulation leg `leg` (None:
+    /// four legs) and, with `zero_command`, a base command of zero throughout (eval).
+    pub fn fix_episodes(&mut self, i: usize, leg: Option<usize>, zero_command: bool) {
+        self.envs[i].fixed = Some((leg, zero_command));
+        let Self { sim, envs, cfg, kinematics, soft_limits, .. } = self;
+        begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits);
+    }
+
+    /// Env `i`'s base command c = (v_x, v_y, θ̇_yaw), base frame.
+    pub fn command(&self, i: usize) -> [f32; 3] {
+        self.envs[i].command
+    }
+
+    /// The scripted leg's reach scale in force.
+    pub fn reach_scale(&self) -> f32 {
+        self.reach_scale
     }
 
     /// Number of envs.
@@ -394,8 +450,8 @@ impl LocomotionTask {
     pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
         let n = self.envs.len();
         assert_eq!(actions.len(), n * NUM_JOINTS, "one 12-vector of actions per env");
-        let Self { sim, envs, cfg, kinematics, q_init, targets, rewards, out, .. } = self;
-        let dt = cfg.policy_dt();
+        let Self { sim, envs, cfg, kinematics, soft_limits, reach_scale, q_init, targets, rewards, out, .. } = self;
+        let (dt, reach_scale) = (cfg.policy_dt(), *reach_scale);
         // 1. Actions → targets (the manipulation leg follows its script).
         sim.install(|| {
             envs.par_iter_mut().zip(targets.par_iter_mut()).zip(actions.par_chunks(NUM_JOINTS)).for_each(
@@ -404,7 +460,8 @@ impl LocomotionTask {
                     e.history.push_action(masked);
                     let manip = match (e.manipulation_leg, e.scripted.as_mut()) {
                         (Some(l), Some(script)) => {
-                            Some((l, script.step(dt, &kinematics[l], &cfg.scripted_leg, &mut e.rng)))
+                            let leg = ScriptedLegModel { kin: &kinematics[l], limits: soft_limits[l] };
+                            Some((l, script.step(dt, &leg, &cfg.scripted_leg, reach_scale, &mut e.rng)))
                         }
                         _ => None,
                     };
@@ -420,7 +477,7 @@ impl LocomotionTask {
         if sim.reset_done() > 0 {
             for i in 0..n {
                 if out.done[i] {
-                    begin_loco_episode(&mut envs[i], sim.state(i), cfg);
+                    begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits);
                 }
             }
         }
@@ -440,7 +497,7 @@ impl Scored<NUM_JOINTS> for LocoEnv {
     fn after_step(&mut self, _: &RobotState, cfg: &TaskConfig, _: &[LegKinematics; NUM_LEGS], dt: f32) {
         self.command_timer += dt;
         if self.command_timer >= cfg.command_resample_seconds {
-            self.command = sample_command(&mut self.rng, cfg);
+            self.command = loco_command(self, cfg);
             self.command_timer = 0.0;
         }
     }
@@ -452,12 +509,33 @@ fn sample_command(rng: &mut StdRng, cfg: &TaskConfig) -> [f32; 3] {
     [u(c.lin_vel_x), u(c.lin_vel_y), u(c.yaw_rate)]
 }
 
-fn begin_loco_episode(e: &mut LocoEnv, s: &RobotState, cfg: &TaskConfig) {
-    e.manipulation_leg = sample_manipulation_leg(&mut e.rng, cfg.p_all_locomotion);
+/// A new base command: drawn from the training ranges, or zero where the episodes are fixed so.
+fn loco_command(e: &mut LocoEnv, cfg: &TaskConfig) -> [f32; 3] {
+    match e.fixed {
+        Some((_, true)) => [0.0; 3],
+        _ => sample_command(&mut e.rng, cfg),
+    }
+}
+
+fn begin_loco_episode(
+    e: &mut LocoEnv,
+    s: &RobotState,
+    cfg: &TaskConfig,
+    kin: &[LegKinematics; NUM_LEGS],
+    soft_limits: &[[[f32; 2]; 3]; NUM_LEGS],
+) {
+    e.manipulation_leg = match e.fixed {
+        Some((leg, _)) => leg,
+        None => sample_manipulation_leg(&mut e.rng, cfg.p_all_locomotion),
+    };
     e.legs = leg_states(e.manipulation_leg);
-    e.command = sample_command(&mut e.rng, cfg);
+    e.command = loco_command(e, cfg);
     e.command_timer = 0.0;
-    e.scripted = e.manipulation_leg.map(|l| ScriptedLeg::new(s.foot_pos_base[l]));
+    e.scripted = e.manipulation_leg.map(|l| {
+        let leg = ScriptedLegModel { kin: &kin[l], limits: soft_limits[l] };
+        let q = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
+        ScriptedLeg::new(q, s.foot_pos_base[l], &leg, &cfg.scripted_leg, &mut e.rng)
+    });
     e.history = History::new(s);
 }
 
@@ -554,6 +632,7 @@ impl ManipulationTask {
             zero_base_command: false,
         };
         for i in 0..num_envs {
+            randomize_episode_clock(&mut task.sim, i, &task.cfg, &mut task.envs[i].rng);
             let s = task.sim.state(i).clone();
             begin_manip_episode(&mut task.envs[i], &s, &task.cfg, &task.kinematics);
         }

@@ -4,6 +4,7 @@
 
 pub mod actions;
 pub mod config;
+pub mod curriculum;
 pub mod env;
 pub mod geometry;
 pub mod goals;

@@ -49,6 +49,11 @@ pub struct RewardConstants {
     pub naive_tracking_sigma: f32,
     /// legged_gym's feet air-time target, s.
     pub naive_air_time: f32,
+    /// Table 2's per-joint and per-foot penalties (q̈, τ, joint power, soft contact, feet
+    /// slip, joint limits) count the locomotion legs only: the scripted manipulation leg is
+    /// not the locomotion policy's doing (§3.2.3). `false` is the paper's text (every joint
+    /// and foot).
+    pub locomotion_legs_only: bool,
 }
 
 impl Default for RewardConstants {
@@ -62,6 +67,7 @@ impl Default for RewardConstants {
             slip_ang_vel: 3.0,
             naive_tracking_sigma: 0.25,
             naive_air_time: 0.5,
+            locomotion_legs_only: true,
         }
     }
 }
@@ -115,9 +121,15 @@ fn norm(v: &[f32]) -> f32 {
     v.iter().map(|x| x * x).sum::<f32>().sqrt()
 }
 
-/// Per-joint mask: 1 for joints of locomotion legs.
-fn locomotion_joint(legs: &LegStates, j: usize) -> bool {
-    legs[j / 3]
+/// Whether joint `j` counts in a Table 2 penalty: a locomotion leg's joint, or any joint
+/// when `locomotion_legs_only` is off.
+fn locomotion_joint(r: &RewardInput, j: usize) -> bool {
+    locomotion_foot(r, j / 3)
+}
+
+/// Whether foot `l` counts in a Table 2 penalty (as [`locomotion_joint`]).
+fn locomotion_foot(r: &RewardInput, l: usize) -> bool {
+    r.legs[l] || !r.k.locomotion_legs_only
 }
 
 /// Joint acceleration q̈ = (q̇ − q̇_prev) / dt.
@@ -194,18 +206,18 @@ pub fn ang_vel_xy(r: &RewardInput) -> f32 {
 
 /// ‖q̈‖ of the locomotion legs' joints (the manipulation leg is not the policy's doing).
 pub fn locomotion_joint_acc(r: &RewardInput) -> f32 {
-    (0..NUM_JOINTS).filter(|&j| locomotion_joint(&r.legs, j)).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
+    (0..NUM_JOINTS).filter(|&j| locomotion_joint(r, j)).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
 }
 
 /// ‖τ‖ of the locomotion legs' joints.
 pub fn torques(r: &RewardInput) -> f32 {
-    (0..NUM_JOINTS).filter(|&j| locomotion_joint(&r.legs, j)).map(|j| r.state.torques[j].powi(2)).sum::<f32>().sqrt()
+    (0..NUM_JOINTS).filter(|&j| locomotion_joint(r, j)).map(|j| r.state.torques[j].powi(2)).sum::<f32>().sqrt()
 }
 
 /// Joint power |q̇ᵀ·τ| of the locomotion legs.
 pub fn joint_power(r: &RewardInput) -> f32 {
     (0..NUM_JOINTS)
-        .filter(|&j| locomotion_joint(&r.legs, j))
+        .filter(|&j| locomotion_joint(r, j))
         .map(|j| r.state.qd[j] * r.state.torques[j])
         .sum::<f32>()
         .abs()
@@ -223,16 +235,20 @@ pub fn action_smoothness(r: &RewardInput) -> f32 {
     (0..a.len()).map(|i| (a[i] - 2.0 * a1[i] + a2[i]).powi(2)).sum::<f32>().sqrt()
 }
 
-/// Soft contact Σ b_i ‖F_i‖ (a penalty on hard landings).
+/// Soft contact Σ b_i ‖F_i‖ of the locomotion feet (a penalty on hard landings).
 pub fn soft_contact(r: &RewardInput) -> f32 {
-    (0..NUM_LEGS).filter(|&l| r.state.foot_contact[l]).map(|l| r.state.foot_force[l].norm()).sum()
+    (0..NUM_LEGS)
+        .filter(|&l| r.state.foot_contact[l] && locomotion_foot(r, l))
+        .map(|l| r.state.foot_force[l].norm())
+        .sum()
 }
 
-/// Feet slip: number of feet in contact moving faster than the thresholds.
+/// Feet slip: number of locomotion feet in contact moving faster than the thresholds.
 pub fn feet_slip(r: &RewardInput) -> f32 {
     (0..NUM_LEGS)
         .filter(|&l| {
             r.state.foot_contact[l]
+                && locomotion_foot(r, l)
                 && (r.state.foot_vel_world[l].norm() > r.k.slip_lin_vel
                     || r.state.foot_ang_vel_world[l].norm() > r.k.slip_ang_vel)
         })
@@ -244,9 +260,14 @@ pub fn collision(r: &RewardInput) -> f32 {
     r.state.body_contact.count() as f32
 }
 
-/// Number of joints beyond their soft limits.
+/// Number of joints beyond their soft limits (Table 3: every joint).
 pub fn joint_limits(r: &RewardInput) -> f32 {
-    r.state.joint_limit_violations as f32
+    r.state.joint_beyond_soft_limit.iter().filter(|&&v| v).count() as f32
+}
+
+/// Number of the locomotion legs' joints beyond their soft limits (Table 2).
+pub fn locomotion_joint_limits(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).filter(|&j| r.state.joint_beyond_soft_limit[j] && locomotion_joint(r, j)).count() as f32
 }
 
 // ---- FT-net baseline (Luo et al.): VHIP ----
@@ -399,7 +420,7 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("soft_contact", -2e-3, soft_contact),
     t("feet_slip", -0.12, feet_slip),
     t("collision", -1.0, collision),
-    t("joint_limits", -1.0, joint_limits),
+    t("joint_limits", -1.0, locomotion_joint_limits),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).
@@ -470,12 +491,37 @@ pub struct RewardWeights {
     pub weights: BTreeMap<String, f32>,
 }
 
+/// How the weighted terms combine into the step's reward.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Combine {
+    /// Their sum, as the paper writes it.
+    Sum,
+    /// Their sum clipped at zero from below (legged_gym's `only_positive_rewards`).
+    ClipAtZero,
+    /// walk-these-ways: r_pos · exp(r_neg / σ), r_pos and r_neg the sums of the positive and
+    /// negative weighted values: never negative, so staying alive always pays, while every
+    /// penalty still scales the reward down.
+    Multiplicative {
+        /// σ of r_neg (after the dt scale).
+        sigma: f32,
+    },
+}
+
+/// One env step's reward.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepReward {
+    /// The reward the learner gets.
+    pub total: f32,
+    /// The plain sum of the weighted terms was negative (what a clip at zero removes).
+    pub negative_sum: bool,
+}
+
 /// Terms with their weights in force, ready to evaluate.
 #[derive(Clone, Debug)]
 pub struct RewardSet {
     terms: Vec<Term>,
     scale: f32,
-    only_positive: bool,
+    combine: Combine,
 }
 
 impl RewardSet {
@@ -484,7 +530,7 @@ impl RewardSet {
         mut terms: Vec<Term>,
         overrides: &BTreeMap<String, f32>,
         scale_by_dt: Option<f32>,
-        only_positive: bool,
+        combine: Combine,
         key: &str,
     ) -> Result<Self, String> {
         for (name, w) in overrides {
@@ -497,7 +543,7 @@ impl RewardSet {
             }
             term.weight = *w;
         }
-        Ok(Self { terms, scale: scale_by_dt.unwrap_or(1.0), only_positive })
+        Ok(Self { terms, scale: scale_by_dt.unwrap_or(1.0), combine })
     }
 
     /// Term names in evaluation order.
@@ -520,13 +566,23 @@ impl RewardSet {
         self.terms.iter().map(|t| t.weight)
     }
 
-    /// Writes each term's weighted (and dt-scaled) value into `out` and returns their sum.
-    pub fn evaluate(&self, input: &RewardInput, out: &mut [f32]) -> f32 {
-        let mut total = 0.0;
+    /// Writes each term's weighted (and dt-scaled) value into `out` and combines them.
+    pub fn evaluate(&self, input: &RewardInput, out: &mut [f32]) -> StepReward {
+        let (mut pos, mut neg) = (0.0, 0.0);
         for (t, o) in self.terms.iter().zip(out.iter_mut()) {
             *o = t.weight * (t.f)(input) * self.scale;
-            total += *o;
+            if *o >= 0.0 {
+                pos += *o;
+            } else {
+                neg += *o;
+            }
         }
-        if self.only_positive { total.max(0.0) } else { total }
+        let sum = pos + neg;
+        let total = match self.combine {
+            Combine::Sum => sum,
+            Combine::ClipAtZero => sum.max(0.0),
+            Combine::Multiplicative { sigma } => pos * (neg / sigma).exp(),
+        };
+        StepReward { total, negative_sum: sum < 0.0 }
     }
 }

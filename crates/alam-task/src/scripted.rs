@@ -1,6 +1,9 @@
-//! The manipulation leg's motion while the locomotion policy trains (issue: the balance it
-//! learns must hold while that leg moves): random goals inside the leg's reachability sphere,
-//! reached along a smooth (minimum-jerk) path, turned into joint targets by analytic IK.
+//! The manipulation leg's motion while the locomotion policy trains (the balance it learns
+//! must hold while that leg moves; the paper does not say how it moved the leg): the foot
+//! first holds its stance, then goes to random goals inside the leg's reachability sphere,
+//! each reached along a minimum-jerk path in joint space between IK solutions clamped to
+//! the soft joint limits, so every target is one the leg can hold and the targets change
+//! smoothly. The curriculum's reach scale draws goals part of the way from the stance foot.
 
 use alam_robot::LegKinematics;
 use nalgebra::Vector3;
@@ -17,43 +20,102 @@ pub struct ScriptedLegConfig {
     pub reach_fraction: f32,
     /// Lowest goal, in the base frame (keeps the foot off the ground), m.
     pub min_z: f32,
+    /// Seconds the foot holds its stance when an episode starts, drawn uniformly: the policy
+    /// sees ℓ at once and can shift its weight before the leg lifts ([0, 0]: lifts at once).
+    pub hold_seconds: [f32; 2],
 }
 
 impl Default for ScriptedLegConfig {
     fn default() -> Self {
-        Self { move_seconds: [0.8, 2.5], reach_fraction: 0.9, min_z: -0.2 }
+        Self { move_seconds: [0.8, 2.5], reach_fraction: 0.9, min_z: -0.2, hold_seconds: [0.5, 2.0] }
     }
 }
 
-/// One env's scripted leg: moving from `from` to `to` (base frame) over `duration`.
+impl ScriptedLegConfig {
+    /// Checks ranges; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let range = |k: &str, r: [f32; 2], min: f32| {
+            if r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[0] <= r[1] {
+                Ok(())
+            } else {
+                Err(format!("scripted_leg.{k} must be [lo, hi] with {min} ≤ lo ≤ hi, got {r:?}"))
+            }
+        };
+        range("move_seconds", self.move_seconds, 0.05)?;
+        range("hold_seconds", self.hold_seconds, 0.0)?;
+        if !(self.reach_fraction > 0.0 && self.reach_fraction <= 1.0) {
+            return Err(format!("scripted_leg.reach_fraction must be in (0, 1], got {}", self.reach_fraction));
+        }
+        if !self.min_z.is_finite() {
+            return Err(format!("scripted_leg.min_z must be finite, got {}", self.min_z));
+        }
+        Ok(())
+    }
+}
+
+/// What the scripted leg needs of its leg: kinematics and soft joint limits.
+#[derive(Clone, Debug)]
+pub struct ScriptedLegModel<'a> {
+    /// The leg's kinematics.
+    pub kin: &'a LegKinematics,
+    /// Soft limits [lower, upper] of its three joints.
+    pub limits: [[f32; 2]; 3],
+}
+
+impl ScriptedLegModel<'_> {
+    /// Joint angles putting the foot at `foot` (base frame), clamped to the soft limits.
+    pub fn joint_goal(&self, foot: Vector3<f32>) -> [f32; 3] {
+        let q = self.kin.inverse_kinematics(foot);
+        std::array::from_fn(|k| q[k].clamp(self.limits[k][0], self.limits[k][1]))
+    }
+}
+
+/// One env's scripted leg: moving from `from` to `to` (joint angles) over `duration`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScriptedLeg {
-    from: Vector3<f32>,
-    to: Vector3<f32>,
+    /// The foot at the episode's start, base frame: goals are drawn about it.
+    stance: Vector3<f32>,
+    from: [f32; 3],
+    to: [f32; 3],
     elapsed: f32,
     duration: f32,
 }
 
 impl ScriptedLeg {
-    /// Starts at the foot's current position.
-    pub fn new(foot: Vector3<f32>) -> Self {
-        Self { from: foot, to: foot, elapsed: 0.0, duration: 0.0 }
+    /// Holds the leg at `q` (clamped to the soft limits), its foot at `foot`, for a time
+    /// drawn from `hold_seconds`, then moves it.
+    pub fn new(q: [f32; 3], foot: Vector3<f32>, leg: &ScriptedLegModel, cfg: &ScriptedLegConfig, rng: &mut impl Rng) -> Self {
+        let q: [f32; 3] = std::array::from_fn(|k| q[k].clamp(leg.limits[k][0], leg.limits[k][1]));
+        Self { stance: foot, from: q, to: q, elapsed: 0.0, duration: uniform(rng, cfg.hold_seconds) }
     }
 
-    /// Advances by `dt` and returns the leg's joint targets for the foot's path.
-    pub fn step(&mut self, dt: f32, kin: &LegKinematics, cfg: &ScriptedLegConfig, rng: &mut impl Rng) -> [f32; 3] {
+    /// Advances by `dt` and returns the leg's joint targets. `reach_scale` in [0, 1] (the
+    /// curriculum) puts each new goal that fraction of the way from the stance foot to a goal
+    /// drawn in the reach sphere.
+    pub fn step(
+        &mut self,
+        dt: f32,
+        leg: &ScriptedLegModel,
+        cfg: &ScriptedLegConfig,
+        reach_scale: f32,
+        rng: &mut impl Rng,
+    ) -> [f32; 3] {
         self.elapsed += dt;
         if self.elapsed >= self.duration {
             self.from = self.to;
-            self.to = random_foot_goal(kin, cfg, rng);
+            let goal = random_foot_goal(leg.kin, cfg, rng);
+            self.to = leg.joint_goal(self.stance + (goal - self.stance) * reach_scale.clamp(0.0, 1.0));
             self.elapsed = 0.0;
-            let [lo, hi] = cfg.move_seconds;
-            self.duration = if lo < hi { rng.random_range(lo..hi) } else { lo };
+            self.duration = uniform(rng, cfg.move_seconds);
         }
         let s = (self.elapsed / self.duration.max(1e-6)).clamp(0.0, 1.0);
         let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s); // minimum jerk
-        kin.inverse_kinematics(self.from + (self.to - self.from) * blend)
+        std::array::from_fn(|k| self.from[k] + (self.to[k] - self.from[k]) * blend)
     }
+}
+
+fn uniform(rng: &mut impl Rng, [lo, hi]: [f32; 2]) -> f32 {
+    if lo < hi { rng.random_range(lo..hi) } else { lo }
 }
 
 /// A foot goal (base frame) uniform in the leg's reach sphere, above `min_z`.

@@ -18,6 +18,7 @@ fn quiet_config() -> TaskConfig {
     TaskConfig {
         sim: SimConfig { robots_per_world: 4, ..SimConfig::nominal() },
         obs_noise: 0.0,
+        random_initial_episode_length: false,
         ..TaskConfig::default()
     }
 }
@@ -102,11 +103,12 @@ fn the_scripted_leg_moves_while_the_policy_holds_still() {
     let leg = (0..4).find(|&l| !task.leg_states(0)[l]).unwrap();
     let start = task.sim().state(0).foot_pos_base[leg];
     let mut moved: f32 = 0.0;
-    for _ in 0..100 {
+    // It holds its stance for at most 2 s (scripted_leg.hold_seconds), then moves.
+    for _ in 0..200 {
         task.step(&[0.0; 24]);
         moved = moved.max((task.sim().state(0).foot_pos_base[leg] - start).norm());
     }
-    assert!(moved > 0.05, "manipulation foot moved only {moved} m in 2 s");
+    assert!(moved > 0.05, "manipulation foot moved only {moved} m in 4 s");
 }
 
 #[test]

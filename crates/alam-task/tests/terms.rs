@@ -6,7 +6,7 @@ use alam_sim::{RobotState, center_of_pressure};
 use alam_task::actions::{CommandRanges, compose_targets, select_locomotion_action};
 use alam_task::geometry::{ReachSphere, centroid_of_feet, gravitational_moment, smallest_height_triangle};
 use alam_task::legs::{LegName, LegSelection, LegSelector, leg_states};
-use alam_task::rewards::{self, GoalInput, RewardConstants, RewardInput, RewardSet};
+use alam_task::rewards::{self, Combine, GoalInput, RewardConstants, RewardInput, RewardSet};
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 fn v(x: f32, y: f32, z: f32) -> Vector3<f32> {
@@ -113,13 +113,13 @@ fn feet_area_of_a_quadrilateral_uses_the_nearest_edge_and_saturates() {
         rewards::locomotion_terms(rewards::Balance::Cof).into_iter().filter(|t| t.name == "feet_area").collect(),
         &Default::default(),
         None,
-        false,
+        Combine::Sum,
         "x",
     )
     .unwrap();
     let mut out = [0.0];
     let consts = RewardConstants::default();
-    assert_close!(set.evaluate(&input(&state, leg_states(None), &consts), &mut out), 0.2);
+    assert_close!(set.evaluate(&input(&state, leg_states(None), &consts), &mut out).total, 0.2);
 }
 
 #[test]
@@ -181,7 +181,8 @@ fn known_state() -> RobotState {
     s.foot_ang_vel_world = [Vector3::zeros(), v(0.0, 4.0, 0.0), Vector3::zeros(), Vector3::zeros()];
     s.body_contact.thigh[2] = true;
     s.body_contact.calf[0] = true;
-    s.joint_limit_violations = 2;
+    s.joint_beyond_soft_limit[0] = true;
+    s.joint_beyond_soft_limit[4] = true;
     s.center_of_pressure = center_of_pressure(&s.foot_pos_world, &s.foot_force, &s.foot_contact);
     s
 }
@@ -286,9 +287,9 @@ fn every_manipulation_term_at_a_known_input() {
     assert_close!(rewards::joint_vel(&r), (0..12).map(|j| (0.1 * j as f32).powi(2)).sum::<f32>().sqrt());
     assert_close!(rewards::all_joint_acc(&r), (0..12).map(|j| (0.1 * j as f32 / 0.02).powi(2)).sum::<f32>().sqrt());
     // The whole set: weighted, dt-scaled, summed, one value per term.
-    let set = RewardSet::new(rewards::manipulation_terms(), &Default::default(), Some(0.02), false, "x").unwrap();
+    let set = RewardSet::new(rewards::manipulation_terms(), &Default::default(), Some(0.02), Combine::Sum, "x").unwrap();
     let mut out = vec![0.0; set.len()];
-    let total = set.evaluate(&r, &mut out);
+    let total = set.evaluate(&r, &mut out).total;
     assert_close!(total, out.iter().sum::<f32>());
     let names: Vec<_> = set.names().collect();
     let i = names.iter().position(|n| *n == "projected_goal_tracking").unwrap();
@@ -300,7 +301,7 @@ fn unknown_reward_weights_are_named() {
     let mut w = std::collections::BTreeMap::new();
     w.insert("gravity_moment".to_string(), 1.0);
     let err =
-        RewardSet::new(rewards::locomotion_terms(rewards::Balance::Cof), &w, None, false, "locomotion_rewards.weights")
+        RewardSet::new(rewards::locomotion_terms(rewards::Balance::Cof), &w, None, Combine::Sum, "locomotion_rewards.weights")
             .unwrap_err();
     assert!(err.contains("locomotion_rewards.weights.gravity_moment") && err.contains("gravitational_moment"), "{err}");
 }
@@ -346,4 +347,44 @@ fn leg_selection_picks_the_nearest_hip_and_holds_inside_the_hysteresis_band() {
     assert_eq!(sel.select(&hips, v(0.8, -0.6, 0.0)), 0, "6.5 cm nearer FR: beyond the band, flips");
     let mut fixed = LegSelector::new(LegSelection::Fixed(LegName(0)), 0.05);
     assert_eq!(fixed.select(&hips, v(-2.0, 1.0, 0.0)), 0);
+}
+
+#[test]
+fn the_three_ways_to_combine_terms() {
+    // Two terms: +0.3 (orientation-like) and −0.5 (penalty-like), weighted.
+    let terms = vec![
+        rewards::Term { name: "p", weight: 0.3, f: |_| 1.0 },
+        rewards::Term { name: "n", weight: -0.5, f: |_| 1.0 },
+    ];
+    let s = known_state();
+    let k = RewardConstants::default();
+    let r = input(&s, leg_states(None), &k);
+    let mut out = [0.0; 2];
+    let eval = |c| RewardSet::new(terms.clone(), &Default::default(), None, c, "x").unwrap().evaluate(&r, &mut [0.0; 2]);
+    assert_close!(eval(Combine::Sum).total, -0.2);
+    assert_eq!(eval(Combine::ClipAtZero).total, 0.0);
+    assert_close!(eval(Combine::Multiplicative { sigma: 0.25 }).total, 0.3 * (-2.0f32).exp());
+    assert!(eval(Combine::Sum).negative_sum && eval(Combine::Multiplicative { sigma: 0.25 }).negative_sum);
+    // The logged values are the weighted terms whatever the combination.
+    RewardSet::new(terms.clone(), &Default::default(), None, Combine::ClipAtZero, "x").unwrap().evaluate(&r, &mut out);
+    assert_eq!(out, [0.3, -0.5]);
+}
+
+#[test]
+fn locomotion_penalties_skip_the_manipulation_leg_unless_asked() {
+    let mut s = known_state();
+    // RR (leg 2) is the manipulation leg: in contact, slipping, its knee beyond its limit.
+    s.foot_contact[2] = true;
+    s.foot_force[2] = v(0.0, 0.0, 40.0);
+    s.foot_vel_world[2] = v(1.0, 0.0, 0.0);
+    s.joint_beyond_soft_limit[8] = true;
+    let legs = leg_states(Some(2));
+    let only = RewardConstants::default();
+    let all = RewardConstants { locomotion_legs_only: false, ..RewardConstants::default() };
+    let (r_only, r_all) = (input(&s, legs, &only), input(&s, legs, &all));
+    assert_close!(rewards::soft_contact(&r_all) - rewards::soft_contact(&r_only), 40.0);
+    assert_eq!(rewards::feet_slip(&r_all) - rewards::feet_slip(&r_only), 1.0);
+    assert_eq!(rewards::locomotion_joint_limits(&r_all) - rewards::locomotion_joint_limits(&r_only), 1.0);
+    assert_eq!(rewards::joint_limits(&r_only), 3.0, "Table 3's count is every joint's");
+    assert!(rewards::torques(&r_all) > rewards::torques(&r_only));
 }

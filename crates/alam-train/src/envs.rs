@@ -17,6 +17,21 @@ pub struct EpisodeStats {
     pub falls: u64,
     /// Episodes ended by the time limit (or an env fault).
     pub timeouts: u64,
+    /// Steps whose plain sum of weighted terms was negative (what a clip at zero removes).
+    pub negative_sum_steps: u64,
+    /// Every episode that ended, in order.
+    pub ended: Vec<EndedEpisode>,
+}
+
+/// One ended episode, for the balance logs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EndedEpisode {
+    /// It walked on all four legs.
+    pub four_leg: bool,
+    /// It ended in a fall.
+    pub fell: bool,
+    /// Its length, policy steps.
+    pub steps: u32,
 }
 
 impl EpisodeStats {
@@ -33,6 +48,15 @@ impl EpisodeStats {
         self.steps += n as u64;
         self.falls += out.fell.iter().filter(|&&f| f).count() as u64;
         self.timeouts += out.timeout.iter().filter(|&&t| t).count() as u64;
+        self.negative_sum_steps += out.negative_sum.iter().filter(|&&c| c).count() as u64;
+        for i in (0..n).filter(|&i| out.done[i]) {
+            self.ended.push(EndedEpisode { four_leg: out.four_leg[i], fell: out.fell[i], steps: out.episode_steps[i] });
+        }
+    }
+
+    /// Share of env steps whose plain sum of weighted terms was negative.
+    pub fn negative_sum_share(&self) -> f64 {
+        self.negative_sum_steps as f64 / self.steps.max(1) as f64
     }
 
     /// Returns the sums so far and starts again from zero.
@@ -98,6 +122,72 @@ impl VecEnv for LocomotionEnv {
         let out = self.task.step(actions);
         copy_transition(out, t);
         self.stats.add(out);
+    }
+}
+
+/// The most recent ended episodes of one kind (three-leg or four-leg): their fall rate and
+/// mean length over a window, not only over the episodes of one iteration.
+#[derive(Clone, Debug)]
+pub struct EpisodeWindow {
+    recent: std::collections::VecDeque<EndedEpisode>,
+    capacity: usize,
+}
+
+impl EpisodeWindow {
+    /// A window of the last `capacity` episodes.
+    pub fn new(capacity: usize) -> Self {
+        Self { recent: Default::default(), capacity: capacity.max(1) }
+    }
+
+    /// Adds an ended episode, dropping the oldest beyond the capacity.
+    pub fn push(&mut self, e: EndedEpisode) {
+        if self.recent.len() == self.capacity {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(e);
+    }
+
+    /// Episodes in the window.
+    pub fn len(&self) -> usize {
+        self.recent.len()
+    }
+
+    /// Whether the window is empty.
+    pub fn is_empty(&self) -> bool {
+        self.recent.is_empty()
+    }
+
+    /// Falls per episode in the window (None if empty).
+    pub fn fall_rate(&self) -> Option<f64> {
+        (!self.is_empty()).then(|| self.recent.iter().filter(|e| e.fell).count() as f64 / self.len() as f64)
+    }
+
+    /// Mean episode length in the window, policy steps (None if empty).
+    pub fn mean_steps(&self) -> Option<f64> {
+        (!self.is_empty()).then(|| self.recent.iter().map(|e| e.steps as f64).sum::<f64>() / self.len() as f64)
+    }
+}
+
+/// Three-leg and four-leg episode windows (the balance logs of issue 17).
+#[derive(Clone, Debug)]
+pub struct BalanceWindows {
+    /// Episodes with a manipulation leg.
+    pub three_leg: EpisodeWindow,
+    /// Episodes on four legs.
+    pub four_leg: EpisodeWindow,
+}
+
+impl BalanceWindows {
+    /// Windows of `capacity` episodes each.
+    pub fn new(capacity: usize) -> Self {
+        Self { three_leg: EpisodeWindow::new(capacity), four_leg: EpisodeWindow::new(capacity) }
+    }
+
+    /// Adds an iteration's ended episodes.
+    pub fn add(&mut self, ended: &[EndedEpisode]) {
+        for &e in ended {
+            if e.four_leg { &mut self.four_leg } else { &mut self.three_leg }.push(e);
+        }
     }
 }
 

@@ -68,6 +68,12 @@ impl TrainedPolicies {
     }
 }
 
+/// A PPO stage's policy (e.g. stage 1's teacher, on privileged observations) from its
+/// checkpoint `dir`, for `envs` envs.
+pub fn load_runner(dir: &Path, envs: usize) -> Result<Runner, CheckpointError> {
+    Runner::from_checkpoint(dir, envs, Device::flex().autodiff())
+}
+
 /// Mean actions of a policy without privileged inputs from raw observations.
 pub fn mean_actions(runner: &Runner, obs: &[f32], actions: &mut [f32]) {
     let mut x = obs.to_vec();

@@ -4,10 +4,32 @@
 use alam_ppo::IterationStats;
 use serde_json::{Map, Value, json};
 
-use crate::envs::EpisodeStats;
+use crate::envs::{BalanceWindows, EpisodeStats, EpisodeWindow};
 
-/// One PPO iteration's record: rewards (total and per term), episodes, losses, rates, speed.
-pub fn ppo_record(stage: &str, s: &IterationStats, ep: &EpisodeStats, term_names: &[&str], env_steps: u64) -> Value {
+/// One kind of episode: how many ended in the iteration, and the window's fall rate and
+/// mean length (s).
+fn leg_record(window: &EpisodeWindow, ended: usize, policy_dt: f64) -> Value {
+    json!({
+        "ended": ended,
+        "window": window.len(),
+        "fall_rate": window.fall_rate(),
+        "mean_length_s": window.mean_steps().map(|s| s * policy_dt),
+    })
+}
+
+/// One PPO iteration's record: rewards (total and per term), episodes (three-leg and four-leg
+/// apart), losses, rates, speed.
+#[allow(clippy::too_many_arguments)]
+pub fn ppo_record(
+    stage: &str,
+    s: &IterationStats,
+    ep: &EpisodeStats,
+    windows: &BalanceWindows,
+    term_names: &[&str],
+    env_steps: u64,
+    policy_dt: f64,
+    reach_scale: Option<f32>,
+) -> Value {
     let terms: Map<String, Value> =
         term_names.iter().zip(ep.term_means()).map(|(n, v)| (n.to_string(), json!(v))).collect();
     let u = &s.update;
@@ -19,6 +41,10 @@ pub fn ppo_record(stage: &str, s: &IterationStats, ep: &EpisodeStats, term_names
         "mean_episode_length": s.mean_episode_length,
         "episodes": s.episodes,
         "fall_rate": ep.fall_rate(),
+        "three_leg": leg_record(&windows.three_leg, ep.ended.iter().filter(|e| !e.four_leg).count(), policy_dt),
+        "four_leg": leg_record(&windows.four_leg, ep.ended.iter().filter(|e| e.four_leg).count(), policy_dt),
+        "negative_sum_share": ep.negative_sum_share(),
+        "reach_scale": reach_scale,
         "terms": terms,
         "policy_loss": u.policy_loss,
         "value_loss": u.value_loss,
@@ -60,9 +86,16 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
         "rollout_seconds",
         "inference_seconds",
         "update_seconds",
+        "negative_sum_share",
+        "reach_scale",
     ];
     let mut props: Map<String, Value> = fields.iter().map(|f| (f.to_string(), number())).collect();
     props.insert("stage".into(), json!({ "type": "string" }));
+    let leg: Map<String, Value> =
+        ["ended", "window", "fall_rate", "mean_length_s"].iter().map(|f| (f.to_string(), number())).collect();
+    for kind in ["three_leg", "four_leg"] {
+        props.insert(kind.into(), json!({ "type": "object", "properties": leg.clone() }));
+    }
     let terms: Map<String, Value> = term_names.iter().map(|n| (n.to_string(), number())).collect();
     props.insert("terms".into(), json!({ "type": "object", "properties": terms }));
     json!({ "title": format!("alam.{stage}.Iteration"), "type": "object", "properties": props })

@@ -21,7 +21,7 @@ use burn::tensor::Device;
 use serde_json::Value;
 
 use crate::config::{PpoStageConfig, TrainConfig};
-use crate::envs::{EpisodeStats, LocomotionEnv, ManipulationEnv};
+use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv};
 use crate::metrics;
 use crate::run::RunDir;
 
@@ -160,6 +160,11 @@ fn format_seconds(s: f64) -> String {
 /// An env whose step statistics can be taken.
 trait Stats {
     fn take_stats(&mut self) -> EpisodeStats;
+    /// Tells the task the stage's training progress (its curriculum); returns the scripted
+    /// leg's reach scale where the task has one.
+    fn set_progress(&mut self, _progress: f32) -> Option<f32> {
+        None
+    }
     /// Logs each of the first envs' body poses at `t`.
     fn log_scene(&self, log: &McapLog, names: &[String], t: f64);
 }
@@ -167,6 +172,10 @@ trait Stats {
 impl Stats for LocomotionEnv {
     fn take_stats(&mut self) -> EpisodeStats {
         self.stats.take()
+    }
+    fn set_progress(&mut self, progress: f32) -> Option<f32> {
+        self.task.set_progress(progress);
+        Some(self.task.reach_scale())
     }
     fn log_scene(&self, log: &McapLog, names: &[String], t: f64) {
         for i in 0..self.task.num_envs() {
@@ -289,6 +298,13 @@ fn source_run(ctx: &Context) -> RunDir {
     }
 }
 
+/// Ended episodes per kind (three-leg, four-leg) over which the logs' fall rates are taken.
+const BALANCE_WINDOW: usize = 256;
+
+fn percent(x: Option<f64>) -> String {
+    x.map_or("–".into(), |f| format!("{:.0}%", 100.0 * f))
+}
+
 /// The envs' thread count: none of their own, they step on the pool [`train`] installed.
 const POOL: Option<usize> = None;
 
@@ -301,6 +317,7 @@ fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
         let mut task_cfg = cfg.task.clone();
         task_cfg.obs_noise = 0.0;
+        task_cfg.random_initial_episode_length = false;
         let task = LocomotionTask::new(model.clone(), task_cfg, cfg.log.scene_envs, scene_seed(cfg.seed), Some(1))?;
         ctx.scene(runner, LocomotionEnv::new(task));
         Ok(())
@@ -322,6 +339,7 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
         let mut task_cfg = cfg.task.clone();
         task_cfg.obs_noise = 0.0;
+        task_cfg.random_initial_episode_length = false;
         let k = cfg.log.scene_envs;
         let task = ManipulationTask::new(model.clone(), task_cfg, k, scene_seed(cfg.seed), Some(1))?;
         ctx.scene(runner, ManipulationEnv::new(task, Student::from_checkpoints(&loco, &adapt, k)?));
@@ -364,20 +382,27 @@ fn ppo_stage<E: VecEnv + Stats>(
     let batch = (s.envs * s.ppo.steps_per_env) as u64;
     ctx.progress.stage_begin(stage, start, total);
     let started = Instant::now();
+    let policy_dt = ctx.cfg.task.policy_dt() as f64;
+    let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     while runner.iteration < total {
+        let reach_scale = env.set_progress(runner.iteration as f32 / total as f32);
         let st = runner.iterate(&mut env);
         let ep = env.take_stats();
+        windows.add(&ep.ended);
         let it = runner.iteration;
-        let record = metrics::ppo_record(stage.name(), &st, &ep, term_names, it * batch);
+        let record =
+            metrics::ppo_record(stage.name(), &st, &ep, &windows, term_names, it * batch, policy_dt, reach_scale);
         ctx.log.log_json(&topic, &schema, &record, now());
         let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
         let busy = st.rollout_seconds + st.update_seconds;
         let line = format!(
-            "{} {it}/{total} · reward/step {:+.3e} · ep len {} · falls {} · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
+            "{} {it}/{total} · reward/step {:+.3e} · ep len {} · falls 3-leg {} 4-leg {} · <0 {:.0}% · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
             stage.name(),
             st.mean_step_reward,
             st.mean_episode_length.map_or("–".into(), |l| format!("{l:.0}")),
-            ep.fall_rate().map_or("–".into(), |f| format!("{:.0}%", 100.0 * f)),
+            percent(windows.three_leg.fall_rate()),
+            percent(windows.four_leg.fall_rate()),
+            100.0 * ep.negative_sum_share(),
             st.steps_per_second,
             100.0 * (st.rollout_seconds - st.inference_seconds) / busy,
             100.0 * st.inference_seconds / busy,

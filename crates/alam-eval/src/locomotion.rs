@@ -1,0 +1,187 @@
+//! Stage 1's eval (§3.2): the locomotion policy alone on nominal envs. Three-leg episodes with
+//! the manipulation leg scripted as in training (evenly over FR, FL, RR, RL) and four-leg
+//! episodes; base commands drawn from the training ranges and resampled as in training, a
+//! share of the episodes with zero command. Measures falls, velocity tracking and, for the
+//! zero-command episodes, how far the CoM drifts.
+
+use std::collections::BTreeMap;
+
+use alam_ppo::VecEnv;
+use alam_robot::{LEG_NAMES, NUM_JOINTS};
+use alam_train::envs::LocomotionEnv;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::EvalError;
+use crate::config::LocomotionConfig;
+use crate::harness::{EvalSetup, Policy};
+
+/// The locomotion policy under test, acting on a batch of locomotion envs.
+pub trait LocomotionActor {
+    /// What results.json calls it.
+    fn name(&self) -> String;
+    /// Mean actions for the envs' current observations; `fresh[i]`: env i's episode just began.
+    fn act(&mut self, env: &mut LocomotionEnv, fresh: &[bool], actions: &mut [f32]);
+}
+
+/// Zero actions: the default pose held on every locomotion leg (a reference with known answers).
+pub struct StandStill;
+
+impl LocomotionActor for StandStill {
+    fn name(&self) -> String {
+        "stand-still (a_loc = 0)".into()
+    }
+    fn act(&mut self, _: &mut LocomotionEnv, _: &[bool], actions: &mut [f32]) {
+        actions.fill(0.0);
+    }
+}
+
+/// One set of episodes (a leg state).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LegSetResult {
+    /// Episodes.
+    pub episodes: usize,
+    /// Episodes that ended in a fall.
+    pub falls: usize,
+    /// Falls per episode.
+    pub fall_rate: f32,
+    /// Mean time to the fall or the episode's end, s.
+    pub mean_survival_s: f32,
+    /// Mean ‖v_xy^des − v_xy‖ (base frame) over the steps before any fall, after the settling time, m/s.
+    pub lin_vel_error_mps: Option<f32>,
+    /// Mean |θ̇_yaw^des − θ̇_yaw| over the same steps, rad/s.
+    pub yaw_rate_error_radps: Option<f32>,
+    /// Zero-command episodes: mean horizontal distance of the CoM from where it started, m.
+    pub com_drift_m: Option<f32>,
+    /// Three-leg episodes by manipulation leg (FR, FL, RR, RL).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub by_leg: Option<BTreeMap<String, LegSetResult>>,
+}
+
+/// The experiment's result.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LocomotionResult {
+    /// The policy that walked (the deployed student with its adaptation module, or the teacher
+    /// with privileged observations where the run has no adaptation module yet).
+    pub actor: String,
+    /// Episodes with a manipulation leg.
+    pub three_leg: LegSetResult,
+    /// Episodes on four legs.
+    pub four_leg: LegSetResult,
+}
+
+/// One episode's sums.
+#[derive(Clone, Debug, Default)]
+struct Episode {
+    leg: Option<usize>,
+    zero_command: bool,
+    fell: bool,
+    steps: usize,
+    tracked_steps: usize,
+    lin_error: f64,
+    yaw_error: f64,
+    com_start: Vector2<f32>,
+    com_drift: f64,
+}
+
+fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -> LegSetResult {
+    let n = episodes.clone().count();
+    let falls = episodes.clone().filter(|e| e.fell).count();
+    let tracked: usize = episodes.clone().map(|e| e.tracked_steps).sum();
+    let per_step = |f: fn(&Episode) -> f64| {
+        (tracked > 0).then(|| (episodes.clone().map(f).sum::<f64>() / tracked as f64) as f32)
+    };
+    let zero: Vec<&Episode> = episodes.clone().filter(|e| e.zero_command && e.steps > 0).collect();
+    let drift = (!zero.is_empty())
+        .then(|| (zero.iter().map(|e| e.com_drift / e.steps as f64).sum::<f64>() / zero.len() as f64) as f32);
+    LegSetResult {
+        episodes: n,
+        falls,
+        fall_rate: falls as f32 / n.max(1) as f32,
+        mean_survival_s: episodes.clone().map(|e| e.steps as f32 * dt).sum::<f32>() / n.max(1) as f32,
+        lin_vel_error_mps: per_step(|e| e.lin_error),
+        yaw_rate_error_radps: per_step(|e| e.yaw_error),
+        com_drift_m: drift,
+        by_leg: None,
+    }
+}
+
+/// Runs the experiment with `policy`'s locomotion actor on `setup`'s nominal envs.
+pub fn run(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    cfg: &LocomotionConfig,
+    batch: usize,
+) -> Result<LocomotionResult, EvalError> {
+    // Trial k < episodes: three legs, leg k mod 4; then the four-leg set. Every fourth trial
+    // of each leg state has a zero command.
+    let mut plan: Vec<(Option<usize>, bool)> = (0..cfg.episodes).map(|k| (Some(k % 4), (k / 4) % 4 == 0)).collect();
+    plan.extend((0..cfg.four_leg_episodes).map(|k| (None, k % 4 == 0)));
+    let dt = setup.policy_dt();
+    let steps = setup.steps(cfg.seconds);
+    let settle = setup.steps(cfg.settle_seconds.max(dt)) - 1;
+    let mut episodes = Vec::with_capacity(plan.len());
+    let mut actor_name = String::new();
+    for (b, chunk) in plan.chunks(batch.max(1)).enumerate() {
+        let n = chunk.len();
+        let mut env = LocomotionEnv::new(setup.locomotion_task(n, cfg.seed.wrapping_add(b as u64), cfg.seconds)?);
+        let mut actor = policy.locomotion(n)?;
+        actor_name = actor.name();
+        let mut batch_eps: Vec<Episode> = chunk
+            .iter()
+            .enumerate()
+            .map(|(i, &(leg, zero))| {
+                env.task.fix_episodes(i, leg, zero);
+                Episode { leg, zero_command: zero, com_start: env.task.sim().state(i).com_world.xy(), ..Default::default() }
+            })
+            .collect();
+        let mut actions = vec![0.0; n * NUM_JOINTS];
+        let mut fresh = vec![true; n];
+        let mut transition = alam_ppo::Transition::new(n);
+        let mut running = vec![true; n];
+        for step in 0..steps {
+            actor.act(&mut env, &fresh, &mut actions);
+            // The command the policy saw this step (a resample takes effect from the next).
+            let commands: Vec<[f32; 3]> = (0..n).map(|i| env.task.command(i)).collect();
+            env.step(&actions, &mut transition);
+            setup.count_env_steps(n as u64);
+            for i in 0..n {
+                if !running[i] {
+                    continue;
+                }
+                let e = &mut batch_eps[i];
+                if transition.done[i] && !transition.timeout[i] {
+                    e.fell = true;
+                    e.steps = step + 1;
+                    running[i] = false;
+                    continue;
+                }
+                let s = env.task.sim().state(i);
+                e.steps = step + 1;
+                e.com_drift += (s.com_world.xy() - e.com_start).norm() as f64;
+                if step >= settle {
+                    let c = commands[i];
+                    e.lin_error += (Vector2::new(c[0], c[1]) - s.base_lin_vel.xy()).norm() as f64;
+                    e.yaw_error += (c[2] - s.base_ang_vel.z).abs() as f64;
+                    e.tracked_steps += 1;
+                }
+                if transition.done[i] {
+                    running[i] = false; // the time-out: survived
+                }
+            }
+            fresh.copy_from_slice(&transition.done);
+            if !running.iter().any(|&r| r) {
+                break;
+            }
+        }
+        episodes.extend(batch_eps);
+    }
+    let three = episodes.iter().filter(|e| e.leg.is_some());
+    let mut three_leg = summarize(three, dt);
+    let by_leg = (0..4)
+        .map(|l| (LEG_NAMES[l].to_string(), summarize(episodes.iter().filter(move |e| e.leg == Some(l)), dt)))
+        .collect();
+    three_leg.by_leg = Some(by_leg);
+    let four_leg = summarize(episodes.iter().filter(|e| e.leg.is_none()), dt);
+    Ok(LocomotionResult { actor: actor_name, three_leg, four_leg })
+}
