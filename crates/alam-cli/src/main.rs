@@ -43,6 +43,15 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Export a run's policies (ONNX, safetensors) with the metadata a robot needs (policy.json).
     ExportWeights(export::ExportArgs),
+    /// Training curves of a run from its train.mcap files (stage 1's fall rate by leg state).
+    Report {
+        /// The run folder.
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
+        /// Where to write the figure and CSV (default: RUN/report).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
     /// Print the observation layouts (term, offset, size, scale, noise) of every policy input.
@@ -51,6 +60,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// `alam report`: stage 1's fall-rate curve from the run's logs.
+fn report(run: &std::path::Path, out: Option<PathBuf>) -> anyhow::Result<()> {
+    let dir = alam_train::RunDir::new(run.to_path_buf());
+    anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
+    let points = alam_eval::curves::locomotion_falls(&dir)?;
+    let out = out.unwrap_or_else(|| run.join("report"));
+    std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("--out {}: {e}", out.display()))?;
+    let last = points.last().expect("at least one point");
+    let pct = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
+    println!(
+        "stage 1, iteration {} ({:.1}M env-steps): falls, last 256 episodes: three legs {}, four legs {}",
+        last.iteration,
+        last.env_steps as f64 / 1e6,
+        pct(last.three_leg),
+        pct(last.four_leg)
+    );
+    for f in alam_eval::curves::write_report(&points, &out)? {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 /// Loads the robot model from `--urdf` or the embedded Go1.
@@ -97,6 +128,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(args, model),
         Command::Eval(args) => eval::run(args, model, cli.urdf.as_ref()),
         Command::ExportWeights(args) => export::run(args),
+        Command::Report { run, out } => report(&run, out),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });
     match result {

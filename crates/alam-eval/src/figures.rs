@@ -322,6 +322,34 @@ fn locomotion_bars(r: &LocomotionResult, root: &Plot) -> DrawResult {
     )
 }
 
+/// Stage 1's training curve: the windowed fall rate of three-leg and four-leg episodes
+/// against env-steps (`alam report`), written as `dir/locomotion_falls.png`.
+pub fn fall_curve(points: &[crate::curves::FallPoint], dir: &Path) -> Result<PathBuf, EvalError> {
+    figure(dir, "locomotion_falls.png", |root| {
+        let x_max = points.iter().map(|p| p.env_steps as f32 / 1e6).fold(0.0f32, f32::max).max(1e-3);
+        let mut chart = axes(
+            root,
+            "Stage 1: fall rate of recent episodes by leg state",
+            0.0f32..x_max * 1.02,
+            0.0f32..1.05,
+            ("env-steps, millions", "fall rate (last 256 episodes)"),
+        )?;
+        let series = [("three legs", LEG_COLORS[3], true), ("four legs", LEG_COLORS[0], false)];
+        for (label, c, three) in series {
+            let pts = points.iter().filter_map(|p| {
+                let v = if three { p.three_leg } else { p.four_leg };
+                v.map(|v| (p.env_steps as f32 / 1e6, v as f32))
+            });
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        Ok(())
+    })
+}
+
 /// Writes every figure of the experiments in `results` into `dir`; returns the files.
 pub fn write_all(results: &crate::Results, dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let mut files = Vec::new();

@@ -5,6 +5,7 @@
 //! and error is measured on the simulated foot.
 
 pub mod config;
+pub mod curves;
 pub mod far;
 pub mod figures;
 pub mod harness;

@@ -6,7 +6,10 @@ use std::sync::Arc;
 
 use alam_eval::config::TrackingConfig;
 use alam_eval::figures::FIGURE_SIZE;
-use alam_eval::{EvalConfig, EvalSetup, Experiment, HoldStill, report, stand, touch, tracking};
+use alam_eval::config::LocomotionConfig;
+use alam_eval::locomotion::{self, LocomotionActor};
+use alam_eval::{EvalConfig, EvalError, EvalSetup, Experiment, HoldStill, Policy, report, stand, touch, tracking};
+use alam_train::envs::LocomotionEnv;
 use alam_robot::RobotModel;
 use alam_sim::SimConfig;
 use alam_task::TaskConfig;
@@ -121,15 +124,18 @@ fn an_eval_writes_results_figures_and_trajectories_that_read_back() {
     results.command = "alam eval --run R --config C".into();
     let files = report::write_report(&results, &out).unwrap();
     let pngs: Vec<&PathBuf> = files.iter().filter(|f| f.extension().is_some_and(|e| e == "png")).collect();
-    assert_eq!(pngs.len(), 8, "{files:?}");
+    assert_eq!(pngs.len(), 9, "{files:?}");
     for p in pngs {
         check_png(p);
     }
-    for e in Experiment::ALL {
+    for e in Experiment::ALL.into_iter().filter(|&e| e != Experiment::Locomotion) {
         let mcap = out.join(format!("{}.mcap", e.name()));
         assert!(std::fs::metadata(&mcap).unwrap().len() > 1000, "{}", mcap.display());
     }
     let back = report::read_results(&out).unwrap();
+    let loco = back.locomotion.as_ref().unwrap();
+    assert_eq!((loco.three_leg.episodes, loco.four_leg.episodes), (8, 4));
+    assert_eq!(loco.three_leg.by_leg.as_ref().unwrap().len(), 4);
     assert_eq!(back.tracking.as_ref().unwrap().trials.len(), cfg.tracking.goals);
     assert_eq!(back.radial.as_ref().unwrap().trials.len(), 60 * cfg.radial.trials);
     assert_eq!(back.far.as_ref().unwrap().rows.len(), 20);
@@ -152,4 +158,53 @@ fn bad_eval_settings_name_the_key() {
     assert!(e.contains("far.success_threshold") && e.contains("> 0"), "{e}");
     let e = EvalConfig::from_toml("[stand]\ntrials = 0\n", "x.toml").unwrap_err().to_string();
     assert!(e.contains("stand.trials"), "{e}");
+}
+
+/// A locomotion policy that folds every leg: the trunk lands on the ground, a fall every time.
+struct Collapse;
+
+impl LocomotionActor for Collapse {
+    fn name(&self) -> String {
+        "collapse".into()
+    }
+    fn act(&mut self, _: &mut LocomotionEnv, _: &[bool], actions: &mut [f32]) {
+        for (j, a) in actions.iter_mut().enumerate() {
+            // Thighs forward and calves folded to their limits (α = 0.25: 40 × 0.25 = 10 rad).
+            *a = if j % 3 == 0 { 0.0 } else if j % 3 == 1 { 40.0 } else { -40.0 };
+        }
+    }
+}
+
+struct CollapsePolicy;
+
+impl Policy for CollapsePolicy {
+    fn name(&self) -> String {
+        "collapse".into()
+    }
+    fn attach(&self, task: alam_task::ManipulationTask) -> Result<Box<dyn alam_eval::harness::Agent>, EvalError> {
+        HoldStill.attach(task)
+    }
+    fn locomotion(&self, _: usize) -> Result<Box<dyn LocomotionActor>, EvalError> {
+        Ok(Box::new(Collapse))
+    }
+}
+
+#[test]
+fn the_locomotion_eval_of_known_policies() {
+    let s = setup();
+    let cfg = LocomotionConfig { episodes: 8, four_leg_episodes: 4, seconds: 3.0, settle_seconds: 0.5, seed: 3 };
+    // Standing still on four legs: no fall; with zero command the error is the body's own
+    // sway (≈ 0) and the CoM stays put; the three-leg set is split evenly over the legs.
+    let still = locomotion::run(&s, &HoldStill, &cfg, 64).unwrap();
+    assert_eq!(still.four_leg.episodes, 4);
+    assert_eq!(still.four_leg.fall_rate, 0.0, "{still:?}");
+    assert!((still.four_leg.mean_survival_s - 3.0).abs() < 0.03, "{still:?}");
+    assert!(still.four_leg.com_drift_m.unwrap() < 0.02, "{still:?}");
+    let by_leg = still.three_leg.by_leg.as_ref().unwrap();
+    assert!(by_leg.values().all(|l| l.episodes == 2), "{by_leg:?}");
+    // Folding every leg: every episode falls, on three legs and on four.
+    let fall = locomotion::run(&s, &CollapsePolicy, &cfg, 64).unwrap();
+    assert_eq!(fall.three_leg.fall_rate, 1.0, "{fall:?}");
+    assert_eq!(fall.four_leg.fall_rate, 1.0, "{fall:?}");
+    assert!(fall.four_leg.mean_survival_s < 3.0);
 }

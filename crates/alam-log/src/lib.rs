@@ -37,6 +37,14 @@ pub enum LogError {
         /// The underlying error.
         source: foxglove::FoxgloveError,
     },
+    /// A log could not be read back.
+    #[error("{path}: {why}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        why: String,
+    },
 }
 
 /// Topic of the robot link geometry.
@@ -265,6 +273,21 @@ impl McapLog {
     }
 }
 
+/// The JSON records on `topic` of an MCAP file, finished or still being written (a
+/// `.partial` file reads up to its last flushed chunk), in the order they were logged.
+pub fn read_json_records(path: &Path, topic: &str) -> Result<Vec<serde_json::Value>, LogError> {
+    let io = |why: String| LogError::Read { path: path.to_path_buf(), why };
+    let bytes = std::fs::read(path).map_err(|e| io(e.to_string()))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| io(e.to_string()))?;
+    let mut out = Vec::new();
+    for m in stream.map_while(Result::ok) {
+        if m.channel.topic == topic && m.channel.message_encoding == "json" {
+            out.push(serde_json::from_slice(&m.data).map_err(|e| io(format!("{topic}: {e}")))?);
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -299,6 +322,9 @@ mod tests {
         assert_eq!(seen[2]["iteration"], 2);
         log.finish().unwrap();
         assert_eq!(json_messages(&path).len(), 4);
+        let records = read_json_records(&path, "/train/test").unwrap();
+        assert_eq!(records.iter().map(|r| r["iteration"].as_i64().unwrap()).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert!(read_json_records(&path, "/train/other").unwrap().is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -48,7 +48,8 @@ pub struct TaskConfig {
     /// Clip the summed reward at zero from below (legged_gym's `only_positive_rewards`).
     pub only_positive_rewards: bool,
     /// σ of walk-these-ways' r_pos · exp(r_neg / σ) in place of the sum (the clip is then moot:
-    /// it is never negative); 0: the sum, as the paper writes it.
+    /// it is never negative); 0: the sum, as the paper writes it (clipped at zero where
+    /// `only_positive_rewards`).
     pub negative_reward_sigma: f32,
     /// Reward added on the step an episode ends in a fall, after the combination (legged_gym's
     /// `termination` term); 0: none, as in the paper.
@@ -78,7 +79,7 @@ impl Default for TaskConfig {
             reward_constants: RewardConstants::default(),
             scale_rewards_by_dt: true,
             only_positive_rewards: false,
-            negative_reward_sigma: 0.0,
+            negative_reward_sigma: 0.02,
             termination_penalty: 0.0,
             locomotion_rewards: RewardWeights::default(),
             manipulation_rewards: RewardWeights::default(),

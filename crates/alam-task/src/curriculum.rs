@@ -18,7 +18,7 @@ pub struct Curriculum {
 
 impl Default for Curriculum {
     fn default() -> Self {
-        Self { reach_ramp: [0.0, 0.5], reach_start: 0.1 }
+        Self { reach_ramp: [0.0, 0.2], reach_start: 0.1 }
     }
 }
 
