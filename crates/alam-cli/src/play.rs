@@ -254,7 +254,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
         alam_train::export::TrainedPolicies::load(&dir, a.envs)?;
     let mut task_cfg = config.task.clone();
     task_cfg.obs_noise = 0.0;
-        task_cfg.random_initial_episode_length = false;
+    task_cfg.random_initial_episode_length = false;
     task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
     let model = Arc::new(model);
     let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, None)?;

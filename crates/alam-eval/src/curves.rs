@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use alam_train::RunDir;
 use crate::EvalError;
+use alam_train::RunDir;
 
 /// One logged locomotion iteration: env-steps, and the windowed fall rates of three-leg and
 /// four-leg episodes.

@@ -12,11 +12,11 @@ use plotters::style::FontStyle;
 use crate::EvalError;
 use crate::far::FarResult;
 use crate::locomotion::{LegSetResult, LocomotionResult};
-use alam_robot::LEG_NAMES;
 use crate::radial::{ANGLES, RadialResult};
 use crate::shuttle::ShuttleResult;
 use crate::stand::StandResult;
 use crate::tracking::TrackingResult;
+use alam_robot::LEG_NAMES;
 
 /// Width and height of every figure, px.
 pub const FIGURE_SIZE: (u32, u32) = (800, 600);
@@ -303,7 +303,11 @@ fn locomotion_bars(r: &LocomotionResult, root: &Plot) -> DrawResult {
             .x_labels(sets.len() * 2 + 1)
             .x_label_formatter(&|x| {
                 let k = x.floor() as usize;
-                if (x - k as f32 - 0.5).abs() < 0.26 { labels.get(k).cloned().unwrap_or_default() } else { String::new() }
+                if (x - k as f32 - 0.5).abs() < 0.26 {
+                    labels.get(k).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
             })
             .y_desc(y_desc)
             .draw()?;
@@ -313,7 +317,12 @@ fn locomotion_bars(r: &LocomotionResult, root: &Plot) -> DrawResult {
         }))?;
         Ok(())
     };
-    draw(&top, "Locomotion policy: fall rate per leg state", "fall rate", sets.iter().map(|(_, s)| s.fall_rate).collect())?;
+    draw(
+        &top,
+        "Locomotion policy: fall rate per leg state",
+        "fall rate",
+        sets.iter().map(|(_, s)| s.fall_rate).collect(),
+    )?;
     draw(
         &bottom,
         "Locomotion policy: mean ‖v_xy^des − v_xy‖ per leg state",

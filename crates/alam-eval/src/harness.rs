@@ -6,14 +6,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use alam_log::McapLog;
+use alam_ppo::student::Student;
 use alam_ppo::{Runner, Transition, VecEnv};
 use alam_robot::{NUM_JOINTS, RobotModel};
 use alam_sim::{RandomizationConfig, ResetConfig};
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, TaskConfig};
-use alam_ppo::student::Student;
 use alam_train::envs::{LocomotionEnv, ManipulationEnv};
-use alam_train::{RunDir, Stage};
 use alam_train::export::{TrainedPolicies, load_runner, mean_actions};
+use alam_train::{RunDir, Stage};
 use nalgebra::Vector3;
 
 use crate::EvalError;
@@ -123,7 +123,8 @@ impl TrainedPolicy {
         }
         let policy = Self { run: dir };
         if manipulation {
-            TrainedPolicies::load(&policy.run, 1).map_err(|e| EvalError::Setup(format!("--run {}: {e}", run.display())))?;
+            TrainedPolicies::load(&policy.run, 1)
+                .map_err(|e| EvalError::Setup(format!("--run {}: {e}", run.display())))?;
         } else {
             policy.locomotion(1)?;
         }

@@ -88,9 +88,8 @@ fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -
     let n = episodes.clone().count();
     let falls = episodes.clone().filter(|e| e.fell).count();
     let tracked: usize = episodes.clone().map(|e| e.tracked_steps).sum();
-    let per_step = |f: fn(&Episode) -> f64| {
-        (tracked > 0).then(|| (episodes.clone().map(f).sum::<f64>() / tracked as f64) as f32)
-    };
+    let per_step =
+        |f: fn(&Episode) -> f64| (tracked > 0).then(|| (episodes.clone().map(f).sum::<f64>() / tracked as f64) as f32);
     let zero: Vec<&Episode> = episodes.clone().filter(|e| e.zero_command && e.steps > 0).collect();
     let drift = (!zero.is_empty())
         .then(|| (zero.iter().map(|e| e.com_drift / e.steps as f64).sum::<f64>() / zero.len() as f64) as f32);
@@ -132,7 +131,12 @@ pub fn run(
             .enumerate()
             .map(|(i, &(leg, zero))| {
                 env.task.fix_episodes(i, leg, zero);
-                Episode { leg, zero_command: zero, com_start: env.task.sim().state(i).com_world.xy(), ..Default::default() }
+                Episode {
+                    leg,
+                    zero_command: zero,
+                    com_start: env.task.sim().state(i).com_world.xy(),
+                    ..Default::default()
+                }
             })
             .collect();
         let mut actions = vec![0.0; n * NUM_JOINTS];

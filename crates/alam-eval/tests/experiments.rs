@@ -4,15 +4,15 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use alam_eval::config::LocomotionConfig;
 use alam_eval::config::TrackingConfig;
 use alam_eval::figures::FIGURE_SIZE;
-use alam_eval::config::LocomotionConfig;
 use alam_eval::locomotion::{self, LocomotionActor};
 use alam_eval::{EvalConfig, EvalError, EvalSetup, Experiment, HoldStill, Policy, report, stand, touch, tracking};
-use alam_train::envs::LocomotionEnv;
 use alam_robot::RobotModel;
 use alam_sim::SimConfig;
 use alam_task::TaskConfig;
+use alam_train::envs::LocomotionEnv;
 use nalgebra::Vector3;
 
 fn setup() -> EvalSetup {
@@ -170,7 +170,13 @@ impl LocomotionActor for Collapse {
     fn act(&mut self, _: &mut LocomotionEnv, _: &[bool], actions: &mut [f32]) {
         for (j, a) in actions.iter_mut().enumerate() {
             // Thighs forward and calves folded to their limits (α = 0.25: 40 × 0.25 = 10 rad).
-            *a = if j % 3 == 0 { 0.0 } else if j % 3 == 1 { 40.0 } else { -40.0 };
+            *a = if j % 3 == 0 {
+                0.0
+            } else if j % 3 == 1 {
+                40.0
+            } else {
+                -40.0
+            };
         }
     }
 }

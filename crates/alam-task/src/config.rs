@@ -47,12 +47,12 @@ pub struct TaskConfig {
     pub scale_rewards_by_dt: bool,
     /// Clip the summed reward at zero from below (legged_gym's `only_positive_rewards`).
     pub only_positive_rewards: bool,
-    /// σ of walk-these-ways' r_pos · exp(r_neg / σ) in place of the sum (the clip is then moot:
-    /// it is never negative); 0: the sum, as the paper writes it (clipped at zero where
-    /// `only_positive_rewards`).
+    /// Locomotion task: σ of walk-these-ways' r_pos · exp(r_neg / σ) in place of the sum (the
+    /// clip is then moot: it is never negative); 0: the sum, as the paper writes it (clipped at
+    /// zero where `only_positive_rewards`). The manipulation task always sums.
     pub negative_reward_sigma: f32,
     /// Reward added on the step an episode ends in a fall, after the combination (legged_gym's
-    /// `termination` term); 0: none, as in the paper.
+    /// `termination` term), in both tasks; 0: none, as in the paper.
     pub termination_penalty: f32,
     /// Weight overrides of the locomotion terms.
     pub locomotion_rewards: RewardWeights,
@@ -121,15 +121,18 @@ impl TaskConfig {
         Ok(())
     }
 
-    /// How the weighted reward terms combine.
-    pub fn combine(&self) -> Combine {
+    /// How the locomotion task's weighted reward terms combine.
+    pub fn locomotion_combine(&self) -> Combine {
         if self.negative_reward_sigma > 0.0 {
             Combine::Multiplicative { sigma: self.negative_reward_sigma }
-        } else if self.only_positive_rewards {
-            Combine::ClipAtZero
         } else {
-            Combine::Sum
+            self.manipulation_combine()
         }
+    }
+
+    /// How the manipulation task's weighted reward terms combine (the sum, or its clip).
+    pub fn manipulation_combine(&self) -> Combine {
+        if self.only_positive_rewards { Combine::ClipAtZero } else { Combine::Sum }
     }
 
     /// Policy step, s.

@@ -179,6 +179,7 @@ fn build(
     cfg: &TaskConfig,
     terms: Vec<rewards::Term>,
     weights: &crate::rewards::RewardWeights,
+    combine: rewards::Combine,
     key: &str,
     num_envs: usize,
     seed: u64,
@@ -186,8 +187,7 @@ fn build(
 ) -> Result<(RewardSet, [LegKinematics; NUM_LEGS], BatchSim), TaskError> {
     cfg.validate().map_err(TaskError::Config)?;
     let scale = cfg.scale_rewards_by_dt.then(|| cfg.policy_dt());
-    let rewards =
-        RewardSet::new(terms, &weights.weights, scale, cfg.combine(), key).map_err(TaskError::Config)?;
+    let rewards = RewardSet::new(terms, &weights.weights, scale, combine, key).map_err(TaskError::Config)?;
     let kinematics = std::array::from_fn(|l| LegKinematics::new(&model, l));
     let sim = BatchSim::new(model, cfg.sim.clone(), num_envs, seed, threads)?;
     Ok((rewards, kinematics, sim))
@@ -323,8 +323,17 @@ impl LocomotionTask {
         threads: Option<usize>,
     ) -> Result<Self, TaskError> {
         let terms = rewards::locomotion_terms(cfg.balance);
-        let (rewards, kinematics, sim) =
-            build(model, &cfg, terms, &cfg.locomotion_rewards, "locomotion_rewards.weights", num_envs, seed, threads)?;
+        let (rewards, kinematics, sim) = build(
+            model,
+            &cfg,
+            terms,
+            &cfg.locomotion_rewards,
+            cfg.locomotion_combine(),
+            "locomotion_rewards.weights",
+            num_envs,
+            seed,
+            threads,
+        )?;
         let envs = (0..num_envs)
             .map(|i| LocoEnv {
                 rng: StdRng::seed_from_u64(env_seed(seed, i)),
@@ -597,6 +606,7 @@ impl ManipulationTask {
             &cfg,
             terms,
             &cfg.manipulation_rewards,
+            cfg.manipulation_combine(),
             "manipulation_rewards.weights",
             num_envs,
             seed,

@@ -216,11 +216,7 @@ pub fn torques(r: &RewardInput) -> f32 {
 
 /// Joint power |q̇ᵀ·τ| of the locomotion legs.
 pub fn joint_power(r: &RewardInput) -> f32 {
-    (0..NUM_JOINTS)
-        .filter(|&j| locomotion_joint(r, j))
-        .map(|j| r.state.qd[j] * r.state.torques[j])
-        .sum::<f32>()
-        .abs()
+    (0..NUM_JOINTS).filter(|&j| locomotion_joint(r, j)).map(|j| r.state.qd[j] * r.state.torques[j]).sum::<f32>().abs()
 }
 
 /// Action rate ‖a_t − a_{t−1}‖.

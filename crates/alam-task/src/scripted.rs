@@ -84,7 +84,13 @@ pub struct ScriptedLeg {
 impl ScriptedLeg {
     /// Holds the leg at `q` (clamped to the soft limits), its foot at `foot`, for a time
     /// drawn from `hold_seconds`, then moves it.
-    pub fn new(q: [f32; 3], foot: Vector3<f32>, leg: &ScriptedLegModel, cfg: &ScriptedLegConfig, rng: &mut impl Rng) -> Self {
+    pub fn new(
+        q: [f32; 3],
+        foot: Vector3<f32>,
+        leg: &ScriptedLegModel,
+        cfg: &ScriptedLegConfig,
+        rng: &mut impl Rng,
+    ) -> Self {
         let q: [f32; 3] = std::array::from_fn(|k| q[k].clamp(leg.limits[k][0], leg.limits[k][1]));
         Self { stance: foot, from: q, to: q, elapsed: 0.0, duration: uniform(rng, cfg.hold_seconds) }
     }

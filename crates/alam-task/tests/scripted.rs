@@ -37,7 +37,11 @@ fn scripted_targets_stay_inside_the_soft_limits_and_change_by_a_bounded_step() {
                     );
                     if let Some(p) = prev {
                         let d = (t[k] - p[k]).abs();
-                        assert!(d <= bound[k], "leg {leg} trial {trial} step {step}: joint {k} moved {d} > {}", bound[k]);
+                        assert!(
+                            d <= bound[k],
+                            "leg {leg} trial {trial} step {step}: joint {k} moved {d} > {}",
+                            bound[k]
+                        );
                     }
                 }
                 prev = Some(t);
@@ -82,6 +86,16 @@ fn the_curriculum_ramps_the_reach_with_progress() {
     assert_eq!(c.reach_scale(1.0), 1.0);
     let none = Curriculum { reach_ramp: [0.0, 0.0], reach_start: 0.1 };
     assert_eq!(none.reach_scale(0.0), 1.0, "an empty ramp is full reach from the start");
-    assert!(Curriculum { reach_ramp: [0.6, 0.2], reach_start: 0.1 }.validate().unwrap_err().contains("curriculum.reach_ramp"));
-    assert!(Curriculum { reach_ramp: [0.0, 0.5], reach_start: 1.5 }.validate().unwrap_err().contains("curriculum.reach_start"));
+    assert!(
+        Curriculum { reach_ramp: [0.6, 0.2], reach_start: 0.1 }
+            .validate()
+            .unwrap_err()
+            .contains("curriculum.reach_ramp")
+    );
+    assert!(
+        Curriculum { reach_ramp: [0.0, 0.5], reach_start: 1.5 }
+            .validate()
+            .unwrap_err()
+            .contains("curriculum.reach_start")
+    );
 }

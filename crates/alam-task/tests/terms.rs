@@ -287,7 +287,8 @@ fn every_manipulation_term_at_a_known_input() {
     assert_close!(rewards::joint_vel(&r), (0..12).map(|j| (0.1 * j as f32).powi(2)).sum::<f32>().sqrt());
     assert_close!(rewards::all_joint_acc(&r), (0..12).map(|j| (0.1 * j as f32 / 0.02).powi(2)).sum::<f32>().sqrt());
     // The whole set: weighted, dt-scaled, summed, one value per term.
-    let set = RewardSet::new(rewards::manipulation_terms(), &Default::default(), Some(0.02), Combine::Sum, "x").unwrap();
+    let set =
+        RewardSet::new(rewards::manipulation_terms(), &Default::default(), Some(0.02), Combine::Sum, "x").unwrap();
     let mut out = vec![0.0; set.len()];
     let total = set.evaluate(&r, &mut out).total;
     assert_close!(total, out.iter().sum::<f32>());
@@ -300,9 +301,14 @@ fn every_manipulation_term_at_a_known_input() {
 fn unknown_reward_weights_are_named() {
     let mut w = std::collections::BTreeMap::new();
     w.insert("gravity_moment".to_string(), 1.0);
-    let err =
-        RewardSet::new(rewards::locomotion_terms(rewards::Balance::Cof), &w, None, Combine::Sum, "locomotion_rewards.weights")
-            .unwrap_err();
+    let err = RewardSet::new(
+        rewards::locomotion_terms(rewards::Balance::Cof),
+        &w,
+        None,
+        Combine::Sum,
+        "locomotion_rewards.weights",
+    )
+    .unwrap_err();
     assert!(err.contains("locomotion_rewards.weights.gravity_moment") && err.contains("gravitational_moment"), "{err}");
 }
 
@@ -360,7 +366,8 @@ fn the_three_ways_to_combine_terms() {
     let k = RewardConstants::default();
     let r = input(&s, leg_states(None), &k);
     let mut out = [0.0; 2];
-    let eval = |c| RewardSet::new(terms.clone(), &Default::default(), None, c, "x").unwrap().evaluate(&r, &mut [0.0; 2]);
+    let eval =
+        |c| RewardSet::new(terms.clone(), &Default::default(), None, c, "x").unwrap().evaluate(&r, &mut [0.0; 2]);
     assert_close!(eval(Combine::Sum).total, -0.2);
     assert_eq!(eval(Combine::ClipAtZero).total, 0.0);
     assert_close!(eval(Combine::Multiplicative { sigma: 0.25 }).total, 0.3 * (-2.0f32).exp());
