@@ -276,14 +276,17 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
 }
 
 /// Stage 1 learns on the Go1: over 60 iterations of 256 envs the mean step reward and the
-/// episode length at least double (measured: 5.5× and 5.7×; 32 s in release).
+/// episode length at least double (measured before the stage 1 curriculum: 5.5× and 5.7×; 32 s
+/// in release). The summed reward clipped at zero, no curriculum and episodes starting at zero
+/// keep the figures comparable across changes of the default.
 #[test]
 fn locomotion_reward_rises_over_sixty_iterations() {
     let dir = scratch("learns");
     let config = write(
         &dir,
         "learn.toml",
-        "seed = 2\n[task]\nonly_positive_rewards = true\n[locomotion]\nenvs = 256\niterations = 60\nsave_every = 1000\n\
+        "seed = 2\n[task]\nonly_positive_rewards = true\nnegative_reward_sigma = 0.0\n\
+         random_initial_episode_length = false\ncurriculum = { reach_ramp = [0.0, 0.0] }\n[locomotion]\nenvs = 256\niterations = 60\nsave_every = 1000\n\
          [locomotion.ppo.network]\nactor_hidden = [64, 64]\ncritic_hidden = [64, 64]\ninit_std = 0.5\n[log]\nscene_every = 0\n",
     );
     let out_dir = dir.join("run");

@@ -232,7 +232,7 @@ impl EvalConfig {
         count("batch_envs", self.batch_envs)?;
         count("locomotion.episodes", self.locomotion.episodes)?;
         pos("locomotion.seconds", self.locomotion.seconds)?;
-        if !(self.locomotion.settle_seconds >= 0.0 && self.locomotion.settle_seconds < self.locomotion.seconds) {
+        if !(0.0..self.locomotion.seconds).contains(&self.locomotion.settle_seconds) {
             return Err(format!(
                 "locomotion.settle_seconds must be in [0, locomotion.seconds), got {}",
                 self.locomotion.settle_seconds

@@ -35,7 +35,7 @@ impl ScriptedLegConfig {
     /// Checks ranges; the error names the key.
     pub fn validate(&self) -> Result<(), String> {
         let range = |k: &str, r: [f32; 2], min: f32| {
-            if r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[0] <= r[1] {
+            if r[1].is_finite() && (min..=r[1]).contains(&r[0]) {
                 Ok(())
             } else {
                 Err(format!("scripted_leg.{k} must be [lo, hi] with {min} ≤ lo ≤ hi, got {r:?}"))
@@ -116,7 +116,10 @@ impl ScriptedLeg {
         }
         let s = (self.elapsed / self.duration.max(1e-6)).clamp(0.0, 1.0);
         let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s); // minimum jerk
-        std::array::from_fn(|k| self.from[k] + (self.to[k] - self.from[k]) * blend)
+        // Both ends lie inside the limits; the clamp only removes the blend's round-off.
+        std::array::from_fn(|k| {
+            (self.from[k] + (self.to[k] - self.from[k]) * blend).clamp(leg.limits[k][0], leg.limits[k][1])
+        })
     }
 }
 

@@ -136,7 +136,9 @@ fn a_nan_action_is_an_env_fault_that_never_reaches_the_policy() {
 
 #[test]
 fn terms_sum_to_the_reward_and_are_named() {
-    let mut task = LocomotionTask::new(model(), quiet_config(), 2, 1, Some(1)).unwrap();
+    // The paper's sum (negative_reward_sigma = 0), then the default walk-these-ways form.
+    let sum_cfg = TaskConfig { negative_reward_sigma: 0.0, ..quiet_config() };
+    let mut task = LocomotionTask::new(model(), sum_cfg, 2, 1, Some(1)).unwrap();
     let names = task.term_names();
     assert!(names.contains(&"gravitational_moment") && names.contains(&"feet_area"));
     let out = task.step(&[0.0; 24]).clone();
@@ -144,6 +146,16 @@ fn terms_sum_to_the_reward_and_are_named() {
     for i in 0..2 {
         let sum: f32 = out.terms[i * k..(i + 1) * k].iter().sum();
         assert!((sum - out.reward[i]).abs() < 1e-5);
+    }
+    let cfg = quiet_config();
+    let sigma = cfg.negative_reward_sigma;
+    let mut task = LocomotionTask::new(model(), cfg, 2, 1, Some(1)).unwrap();
+    let out = task.step(&[0.0; 24]).clone();
+    for i in 0..2 {
+        let row = &out.terms[i * k..(i + 1) * k];
+        let pos: f32 = row.iter().filter(|&&v| v >= 0.0).sum();
+        let neg: f32 = row.iter().filter(|&&v| v < 0.0).sum();
+        assert!((pos * (neg / sigma).exp() - out.reward[i]).abs() < 1e-6, "{row:?} → {}", out.reward[i]);
     }
 }
 
