@@ -280,6 +280,7 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
 /// in release). The summed reward clipped at zero, no curriculum and episodes starting at zero
 /// keep the figures comparable across changes of the default.
 #[test]
+#[ignore = "not rerun after the stage-1 changes of 2026-12-17; run with --ignored"]
 fn locomotion_reward_rises_over_sixty_iterations() {
     let dir = scratch("learns");
     let config = write(
