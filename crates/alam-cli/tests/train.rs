@@ -276,11 +276,9 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
 }
 
 /// Stage 1 learns on the Go1: over 60 iterations of 256 envs the mean step reward and the
-/// episode length at least double (measured before the stage 1 curriculum: 5.5× and 5.7×; 32 s
-/// in release). The summed reward clipped at zero, no curriculum and episodes starting at zero
+/// episode length at least double (measured: 4.4× and 6.1×; 23 s in release). The summed reward clipped at zero, no curriculum and episodes starting at zero
 /// keep the figures comparable across changes of the default.
 #[test]
-#[ignore = "not rerun after the stage-1 changes of 2026-12-17; run with --ignored"]
 fn locomotion_reward_rises_over_sixty_iterations() {
     let dir = scratch("learns");
     let config = write(
