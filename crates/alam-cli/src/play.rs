@@ -252,9 +252,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
     let alam_train::export::TrainedPolicies { locomotion, manipulation, config } =
         alam_train::export::TrainedPolicies::load(&dir, a.envs)?;
-    let mut task_cfg = config.task.clone();
-    task_cfg.obs_noise = 0.0;
-    task_cfg.random_initial_episode_length = false;
+    let mut task_cfg = config.task.watched();
     task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
     let model = Arc::new(model);
     let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, None)?;

@@ -20,30 +20,11 @@ pub struct FallPoint {
     pub four_leg: Option<f64>,
 }
 
-/// The run's MCAP logs in the order they were written (`train.mcap`, `train.2.mcap`, …; a
-/// `.partial` one of a run still training).
-pub fn log_files(run: &RunDir) -> Vec<PathBuf> {
-    let mut files = Vec::new();
-    for k in 1.. {
-        let name = if k == 1 { "train.mcap".to_string() } else { format!("train.{k}.mcap") };
-        let path = run.path.join(&name);
-        let partial = run.path.join(format!("{name}.partial"));
-        if path.is_file() {
-            files.push(path);
-        } else if partial.is_file() {
-            files.push(partial);
-        } else {
-            break;
-        }
-    }
-    files
-}
-
 /// Stage 1's fall-rate points of every log of `run`, by iteration (a resumed run's repeats of
 /// an iteration keep the latest).
 pub fn locomotion_falls(run: &RunDir) -> Result<Vec<FallPoint>, EvalError> {
     let mut points: Vec<FallPoint> = Vec::new();
-    for file in log_files(run) {
+    for file in run.log_files() {
         let records = alam_log::read_json_records(&file, "/train/locomotion")
             .map_err(|e| EvalError::Read(file.clone(), e.to_string()))?;
         for r in records {

@@ -31,9 +31,8 @@ pub struct EvalSetup {
 
 impl EvalSetup {
     /// Nominal envs of `task` for `model`, stepped on a pool of `threads` workers (None: the caller's rayon pool).
-    pub fn nominal(model: Arc<RobotModel>, mut task: TaskConfig, threads: Option<usize>) -> Self {
-        task.obs_noise = 0.0;
-        task.random_initial_episode_length = false;
+    pub fn nominal(model: Arc<RobotModel>, task: TaskConfig, threads: Option<usize>) -> Self {
+        let mut task = task.watched();
         task.sim.randomization = RandomizationConfig::none();
         task.sim.reset = ResetConfig::none();
         Self { model, task, threads, env_steps: Arc::default() }

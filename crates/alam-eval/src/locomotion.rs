@@ -143,10 +143,13 @@ pub fn run(
         let mut fresh = vec![true; n];
         let mut transition = alam_ppo::Transition::new(n);
         let mut running = vec![true; n];
+        let mut commands = vec![[0.0f32; 3]; n];
         for step in 0..steps {
             actor.act(&mut env, &fresh, &mut actions);
             // The command the policy saw this step (a resample takes effect from the next).
-            let commands: Vec<[f32; 3]> = (0..n).map(|i| env.task.command(i)).collect();
+            for (i, c) in commands.iter_mut().enumerate() {
+                *c = env.task.command(i);
+            }
             env.step(&actions, &mut transition);
             setup.count_env_steps(n as u64);
             for i in 0..n {

@@ -121,6 +121,12 @@ impl TaskConfig {
         Ok(())
     }
 
+    /// The same task to watch a policy in (scenes, play, eval): no observation noise, every
+    /// episode starting at zero.
+    pub fn watched(&self) -> Self {
+        Self { obs_noise: 0.0, random_initial_episode_length: false, ..self.clone() }
+    }
+
     /// How the locomotion task's weighted reward terms combine.
     pub fn locomotion_combine(&self) -> Combine {
         if self.negative_reward_sigma > 0.0 {

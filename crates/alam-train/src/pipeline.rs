@@ -315,9 +315,7 @@ fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
-        let mut task_cfg = cfg.task.clone();
-        task_cfg.obs_noise = 0.0;
-        task_cfg.random_initial_episode_length = false;
+        let task_cfg = cfg.task.watched();
         let task = LocomotionTask::new(model.clone(), task_cfg, cfg.log.scene_envs, scene_seed(cfg.seed), Some(1))?;
         ctx.scene(runner, LocomotionEnv::new(task));
         Ok(())
@@ -337,9 +335,7 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         Ok(ManipulationEnv::new(task, Student::from_checkpoints(&loco, &adapt, s.envs)?))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
-        let mut task_cfg = cfg.task.clone();
-        task_cfg.obs_noise = 0.0;
-        task_cfg.random_initial_episode_length = false;
+        let task_cfg = cfg.task.watched();
         let k = cfg.log.scene_envs;
         let task = ManipulationTask::new(model.clone(), task_cfg, k, scene_seed(cfg.seed), Some(1))?;
         ctx.scene(runner, ManipulationEnv::new(task, Student::from_checkpoints(&loco, &adapt, k)?));
@@ -474,7 +470,7 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
         let line = format!(
             "adaptation {it}/{total} · ‖ẑ − z‖² {loss:.5} · falls {} · {sps:.0} steps/s · ETA {}",
-            ep.fall_rate().map_or("–".into(), |f| format!("{:.0}%", 100.0 * f)),
+            percent(ep.fall_rate()),
             format_seconds(eta)
         );
         ctx.log.log_text(&line, false, now());

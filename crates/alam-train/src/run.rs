@@ -73,13 +73,34 @@ impl RunDir {
             .max_by_key(|(it, _)| *it)
     }
 
+    /// The `k`-th log of the run (from 1): `train.mcap`, `train.2.mcap`, … .
+    fn log_path(&self, k: usize) -> PathBuf {
+        self.path.join(if k == 1 { "train.mcap".to_string() } else { format!("train.{k}.mcap") })
+    }
+
     /// A fresh name for this invocation's log: `train.mcap`, else `train.2.mcap`, … .
     pub fn next_log_path(&self) -> PathBuf {
-        let first = self.path.join("train.mcap");
-        if !first.exists() {
-            return first;
+        (1..).map(|k| self.log_path(k)).find(|p| !p.exists()).expect("a free name")
+    }
+
+    /// The run's logs in the order they were written; one still being written (or left by a
+    /// killed run) is its `.partial` file.
+    pub fn log_files(&self) -> Vec<PathBuf> {
+        let mut files = Vec::new();
+        for k in 1.. {
+            let path = self.log_path(k);
+            let mut partial = path.clone().into_os_string();
+            partial.push(".partial");
+            let partial = PathBuf::from(partial);
+            if path.is_file() {
+                files.push(path);
+            } else if partial.is_file() {
+                files.push(partial);
+            } else {
+                break;
+            }
         }
-        (2..).map(|k| self.path.join(format!("train.{k}.mcap"))).find(|p| !p.exists()).expect("a free name")
+        files
     }
 
     /// Checks a folder can take a checkpoint of `stage` from an earlier run (`--stage`).
