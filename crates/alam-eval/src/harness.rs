@@ -176,7 +176,12 @@ impl Policy for TrainedPolicy {
             let student = Student::from_checkpoints(&loco, &self.run.final_checkpoint(Stage::Adaptation), envs)
                 .map_err(|e| setup(e.to_string()))?;
             let obs_size = student.obs_size();
-            Ok(Box::new(StudentActor { student, obs: vec![0.0; envs * obs_size], mask: vec![0.0; envs * NUM_JOINTS] }))
+            Ok(Box::new(StudentActor {
+                student,
+                obs: vec![0.0; envs * obs_size],
+                privileged: vec![0.0; envs * alam_task::ObsLayout::privileged().size()],
+                mask: vec![0.0; envs * NUM_JOINTS],
+            }))
         } else {
             let runner = load_runner(&loco, envs).map_err(|e| setup(e.to_string()))?;
             Ok(Box::new(TeacherActor { runner }))
@@ -188,6 +193,8 @@ impl Policy for TrainedPolicy {
 struct StudentActor {
     student: Student,
     obs: Vec<f32>,
+    /// The task writes them; the student never reads them.
+    privileged: Vec<f32>,
     mask: Vec<f32>,
 }
 
@@ -196,7 +203,7 @@ impl LocomotionActor for StudentActor {
         "student: locomotion policy on the adaptation module's ẑ".into()
     }
     fn act(&mut self, env: &mut LocomotionEnv, fresh: &[bool], actions: &mut [f32]) {
-        env.observe(&mut self.obs, &mut []);
+        env.observe(&mut self.obs, &mut self.privileged);
         env.action_mask(&mut self.mask);
         self.student.act(&self.obs, fresh, &self.mask, actions);
     }
