@@ -109,7 +109,8 @@ fn use_threads(threads: Option<usize>) -> anyhow::Result<()> {
 /// `alam obs-layout`: the one declared layout of each policy input.
 fn print_obs_layouts(json: bool) -> anyhow::Result<()> {
     use alam_task::ObsLayout;
-    let layouts = [ObsLayout::locomotion(), ObsLayout::privileged(), ObsLayout::manipulation()];
+    let layouts =
+        [ObsLayout::locomotion(), ObsLayout::privileged(false), ObsLayout::privileged(true), ObsLayout::manipulation()];
     if json {
         println!("{}", serde_json::to_string_pretty(&layouts)?);
     } else {

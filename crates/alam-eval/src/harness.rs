@@ -179,7 +179,7 @@ impl Policy for TrainedPolicy {
             Ok(Box::new(StudentActor {
                 student,
                 obs: vec![0.0; envs * obs_size],
-                privileged: vec![0.0; envs * alam_task::ObsLayout::privileged().size()],
+                privileged: Vec::new(),
                 mask: vec![0.0; envs * NUM_JOINTS],
             }))
         } else {
@@ -203,6 +203,8 @@ impl LocomotionActor for StudentActor {
         "student: locomotion policy on the adaptation module's ẑ".into()
     }
     fn act(&mut self, env: &mut LocomotionEnv, fresh: &[bool], actions: &mut [f32]) {
+        // Sized on first use: the privileged layout depends on the run's task config.
+        self.privileged.resize(env.num_envs() * env.privileged_size(), 0.0);
         env.observe(&mut self.obs, &mut self.privileged);
         env.action_mask(&mut self.mask);
         self.student.act(&self.obs, fresh, &self.mask, actions);

@@ -39,6 +39,9 @@ pub struct TaskConfig {
     /// Locomotion training: each env starts at a random point of its first episode (rsl_rl's
     /// `init_at_random_ep_len`), so time-outs and restarts do not come in step.
     pub random_initial_episode_length: bool,
+    /// Locomotion training: the privileged encoder also sees the base's linear velocity v_B
+    /// (legged_gym's teacher input); false: Table 1's v_cof, p_com,B and R only.
+    pub privileged_base_velocity: bool,
     /// Manipulation training: goal sampling.
     pub goals: GoalSampling,
     /// σ's and thresholds of the reward terms.
@@ -75,6 +78,7 @@ impl Default for TaskConfig {
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
             random_initial_episode_length: true,
+            privileged_base_velocity: false,
             goals: GoalSampling::default(),
             reward_constants: RewardConstants::default(),
             scale_rewards_by_dt: true,

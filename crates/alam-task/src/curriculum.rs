@@ -1,6 +1,8 @@
-//! The locomotion curriculum (the paper has none): the scripted leg's reach grows with the
-//! stage's training progress, so the policy first learns to stand and walk on three legs with
-//! the lifted foot near its stance, then with the foot anywhere in its reach.
+//! The locomotion curriculum (the paper has none), by the stage's training progress: the
+//! scripted leg's reach grows, so the policy first learns to stand and walk on three legs with
+//! the lifted foot near its stance, then with the foot anywhere in its reach; and Table 2's
+//! balance and auxiliary terms grow to their full weight (Hwangbo et al. 2019's curriculum
+//! factor), so the policy first learns to follow the command, then to do it smoothly.
 
 use serde::{Deserialize, Serialize};
 
@@ -14,37 +16,66 @@ pub struct Curriculum {
     /// Reach scale before the ramp: each goal is this fraction of the way from the stance foot
     /// to a goal drawn in the reach sphere.
     pub reach_start: f32,
+    /// Progress at which the weight scale of Table 2's balance and auxiliary terms (every
+    /// term but the three tracking terms) starts to grow and at which it is full (1); [0, 0]:
+    /// full weights from the start, as the paper trains.
+    pub shaping_ramp: [f32; 2],
+    /// That weight scale before its ramp.
+    pub shaping_start: f32,
 }
 
 impl Default for Curriculum {
     fn default() -> Self {
-        Self { reach_ramp: [0.0, 0.2], reach_start: 0.1 }
+        Self { reach_ramp: [0.0, 0.2], reach_start: 0.1, shaping_ramp: [0.0, 0.0], shaping_start: 1.0 }
     }
 }
 
+/// What the curriculum sets at one point of training.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Schedule {
+    /// The scripted leg's reach scale.
+    pub reach: f32,
+    /// The weight scale of Table 2's balance and auxiliary terms.
+    pub shaping: f32,
+}
+
+impl Schedule {
+    /// No curriculum: full reach, full weights (eval, adaptation, a fresh task).
+    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0 };
+}
+
+/// `start` up to the ramp [a, b], linear through it, 1 after it.
+fn ramp([a, b]: [f32; 2], start: f32, progress: f32) -> f32 {
+    let t = if progress >= b {
+        1.0
+    } else if progress <= a {
+        0.0
+    } else {
+        (progress - a) / (b - a)
+    };
+    start + (1.0 - start) * t
+}
+
 impl Curriculum {
-    /// The scripted leg's reach scale at `progress` in [0, 1]: `reach_start` up to the ramp,
-    /// linear through it, 1 after it.
-    pub fn reach_scale(&self, progress: f32) -> f32 {
-        let [a, b] = self.reach_ramp;
-        let t = if progress >= b {
-            1.0
-        } else if progress <= a {
-            0.0
-        } else {
-            (progress - a) / (b - a)
-        };
-        self.reach_start + (1.0 - self.reach_start) * t
+    /// The schedule at `progress` in [0, 1].
+    pub fn at(&self, progress: f32) -> Schedule {
+        Schedule {
+            reach: ramp(self.reach_ramp, self.reach_start, progress),
+            shaping: ramp(self.shaping_ramp, self.shaping_start, progress),
+        }
     }
 
     /// Checks ranges; the error names the key.
     pub fn validate(&self) -> Result<(), String> {
-        let [a, b] = self.reach_ramp;
-        if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
-            return Err(format!("curriculum.reach_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));
-        }
-        if !(0.0..=1.0).contains(&self.reach_start) {
-            return Err(format!("curriculum.reach_start must be in [0, 1], got {}", self.reach_start));
+        for (key, [a, b], start) in
+            [("reach", self.reach_ramp, self.reach_start), ("shaping", self.shaping_ramp, self.shaping_start)]
+        {
+            if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
+                return Err(format!("curriculum.{key}_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));
+            }
+            if !(0.0..=1.0).contains(&start) {
+                return Err(format!("curriculum.{key}_start must be in [0, 1], got {start}"));
+            }
         }
         Ok(())
     }

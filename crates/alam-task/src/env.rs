@@ -18,6 +18,7 @@ use rayon::prelude::*;
 
 use crate::actions::{compose_targets, manipulation_targets, select_locomotion_action};
 use crate::config::TaskConfig;
+use crate::curriculum::Schedule;
 use crate::geometry::{LegStates, ReachSphere};
 use crate::legs::{LegSelector, leg_states, sample_manipulation_leg};
 use crate::obs::{ObsLayout, ObsWriter};
@@ -165,6 +166,9 @@ fn write_privileged(out: &mut [f32], layout: &ObsLayout, s: &RobotState, legs: &
     let mut w = ObsWriter::new(layout, out, 0.0);
     let mut none = || 0.0;
     w.put("cof_velocity", cof_velocity(s, legs).as_slice(), &mut none);
+    if layout.find("base_lin_vel").is_some() {
+        w.put("base_lin_vel", s.base_lin_vel.as_slice(), &mut none);
+    }
     w.put("com_base", s.com_base.as_slice(), &mut none);
     w.put("payload", &r[0..1], &mut none);
     w.put("friction", &r[1..2], &mut none);
@@ -223,6 +227,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
     envs: &mut [E],
     kin: &[LegKinematics; NUM_LEGS],
     rewards: &RewardSet,
+    shaping: f32,
     cfg: &TaskConfig,
     out: &mut StepOutput,
 ) {
@@ -268,7 +273,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
                     dt,
                     k: &cfg.reward_constants,
                 };
-                let step = rewards.evaluate(&input, term_out);
+                let step = rewards.evaluate_shaped(&input, shaping, term_out);
                 *r = step.total + if *f { cfg.termination_penalty } else { 0.0 };
                 *neg = step.negative_sum;
                 history.advance(s);
@@ -306,8 +311,8 @@ pub struct LocomotionTask {
     kinematics: [LegKinematics; NUM_LEGS],
     /// Soft joint limits of each leg, for the scripted leg.
     soft_limits: [[[f32; 2]; 3]; NUM_LEGS],
-    /// The curriculum's reach scale of the scripted leg now.
-    reach_scale: f32,
+    /// What the curriculum sets now (the scripted leg's reach, the shaping scale).
+    schedule: Schedule,
     q_init: [f32; NUM_JOINTS],
     targets: Vec<[f32; NUM_JOINTS]>,
     out: StepOutput,
@@ -352,11 +357,11 @@ impl LocomotionTask {
             sim,
             envs,
             layout: ObsLayout::locomotion(),
-            privileged: ObsLayout::privileged(),
+            privileged: ObsLayout::privileged(cfg.privileged_base_velocity),
             rewards,
             kinematics,
             soft_limits,
-            reach_scale: 1.0,
+            schedule: Schedule::FULL,
             q_init: default_joint_pose(),
             targets: vec![default_joint_pose(); num_envs],
             out: StepOutput::new(num_envs, n_terms),
@@ -371,10 +376,11 @@ impl LocomotionTask {
     }
 
     /// Sets the stage's training progress (iterations done / total, in [0, 1]): the
-    /// curriculum's reach scale of the scripted leg follows it. A new task starts at 1 (full
-    /// reach), as eval and the adaptation stage use it.
-    pub fn set_progress(&mut self, progress: f32) {
-        self.reach_scale = self.cfg.curriculum.reach_scale(progress);
+    /// curriculum's schedule follows it. A new task starts at [`Schedule::FULL`], as eval and
+    /// the adaptation stage use it.
+    pub fn set_progress(&mut self, progress: f32) -> Schedule {
+        self.schedule = self.cfg.curriculum.at(progress);
+        self.schedule
     }
 
     /// Fixes env `i`'s episodes, from a new one begun now: the manipulation leg `leg` (None:
@@ -390,9 +396,9 @@ impl LocomotionTask {
         self.envs[i].command
     }
 
-    /// The scripted leg's reach scale in force.
-    pub fn reach_scale(&self) -> f32 {
-        self.reach_scale
+    /// The curriculum's schedule in force.
+    pub fn schedule(&self) -> Schedule {
+        self.schedule
     }
 
     /// Number of envs.
@@ -459,8 +465,8 @@ impl LocomotionTask {
     pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
         let n = self.envs.len();
         assert_eq!(actions.len(), n * NUM_JOINTS, "one 12-vector of actions per env");
-        let Self { sim, envs, cfg, kinematics, soft_limits, reach_scale, q_init, targets, rewards, out, .. } = self;
-        let (dt, reach_scale) = (cfg.policy_dt(), *reach_scale);
+        let Self { sim, envs, cfg, kinematics, soft_limits, schedule, q_init, targets, rewards, out, .. } = self;
+        let (dt, reach_scale) = (cfg.policy_dt(), schedule.reach);
         // 1. Actions → targets (the manipulation leg follows its script).
         sim.install(|| {
             envs.par_iter_mut().zip(targets.par_iter_mut()).zip(actions.par_chunks(NUM_JOINTS)).for_each(
@@ -481,7 +487,7 @@ impl LocomotionTask {
         // 2. Physics.
         sim.step(targets);
         // 3. Rewards on the pre-reset state.
-        score_envs(sim, envs, kinematics, rewards, cfg, out);
+        score_envs(sim, envs, kinematics, rewards, schedule.shaping, cfg, out);
         // 4. Resets.
         if sim.reset_done() > 0 {
             for i in 0..n {
@@ -796,7 +802,7 @@ impl ManipulationTask {
                 compose_targets(a, &e.legs, cfg.action_scale, q_init, Some((e.manipulation_leg, e.manip_target)));
         }
         sim.step(targets);
-        score_envs(sim, envs, kinematics, rewards, cfg, out);
+        score_envs(sim, envs, kinematics, rewards, 1.0, cfg, out);
         if sim.reset_done() > 0 {
             for i in 0..n {
                 if out.done[i] {

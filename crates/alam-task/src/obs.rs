@@ -71,18 +71,21 @@ impl ObsLayout {
         Self { name: "locomotion", terms }
     }
 
-    /// Privileged input of the encoder μ_pr (training only): v_cof, p_com,B, R.
-    pub fn privileged() -> Self {
-        Self {
-            name: "privileged",
-            terms: vec![
-                term("cof_velocity", 3, scales::LIN_VEL, 0.0),
-                term("com_base", 3, 1.0, 0.0),
-                term("payload", 1, 1.0, 0.0),
-                term("friction", 1, 1.0, 0.0),
-                term("motor_strength", 12, 1.0, 0.0),
-            ],
+    /// Privileged input of the encoder μ_pr (training only): v_cof, p_com,B, R, and with
+    /// `base_velocity` the base's linear velocity v_B as well (legged_gym's teacher input; not
+    /// in the paper's Table 1).
+    pub fn privileged(base_velocity: bool) -> Self {
+        let mut terms = vec![term("cof_velocity", 3, scales::LIN_VEL, 0.0)];
+        if base_velocity {
+            terms.push(term("base_lin_vel", 3, scales::LIN_VEL, 0.0));
         }
+        terms.extend([
+            term("com_base", 3, 1.0, 0.0),
+            term("payload", 1, 1.0, 0.0),
+            term("friction", 1, 1.0, 0.0),
+            term("motor_strength", 12, 1.0, 0.0),
+        ]);
+        Self { name: "privileged", terms }
     }
 
     /// Manipulation & base-command policy input: proprioception, G_B, Ĝ_B, ℓ, r̂_B, last action.

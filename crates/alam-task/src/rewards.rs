@@ -49,6 +49,9 @@ pub struct RewardConstants {
     pub naive_tracking_sigma: f32,
     /// legged_gym's feet air-time target, s.
     pub naive_air_time: f32,
+    /// Kernel of Table 2's three tracking terms: "abs", exp(−|e|/σ1) as the paper writes them,
+    /// or "squared", legged_gym's exp(−e²/σ1), whose pull is stronger far from the command.
+    pub tracking_kernel: TrackingKernel,
     /// Table 2's per-joint and per-foot penalties (q̈, τ, joint power, soft contact, feet
     /// slip, joint limits) count the locomotion legs only: the scripted manipulation leg is
     /// not the locomotion policy's doing (§3.2.3). `false` is the paper's text (every joint
@@ -67,7 +70,28 @@ impl Default for RewardConstants {
             slip_ang_vel: 3.0,
             naive_tracking_sigma: 0.25,
             naive_air_time: 0.5,
+            tracking_kernel: TrackingKernel::Abs,
             locomotion_legs_only: true,
+        }
+    }
+}
+
+/// The kernel of a velocity-tracking term (see [`RewardConstants::tracking_kernel`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackingKernel {
+    /// exp(−|e|/σ1), Table 2.
+    #[default]
+    Abs,
+    /// exp(−e²/σ1), legged_gym.
+    Squared,
+}
+
+impl TrackingKernel {
+    fn of(self, error: f32, sigma: f32) -> f32 {
+        match self {
+            Self::Abs => (-error.abs() / sigma).exp(),
+            Self::Squared => (-error * error / sigma).exp(),
         }
     }
 }
@@ -139,21 +163,21 @@ fn joint_acc(r: &RewardInput, j: usize) -> f32 {
 
 // ---- Table 2: locomotion ----
 
-/// v_xy tracking: exp(−‖v_xy^des − v_xy‖/σ1).
+/// v_xy tracking: exp(−‖v_xy^des − v_xy‖/σ1) (or the squared kernel).
 pub fn lin_vel_xy_tracking(r: &RewardInput) -> f32 {
     let e = Vector2::new(r.command[0], r.command[1]) - r.state.base_lin_vel.xy();
-    (-e.norm() / r.k.sigma1).exp()
+    r.k.tracking_kernel.of(e.norm(), r.k.sigma1)
 }
 
-/// θ̇_yaw tracking: exp(−|θ̇_yaw^des − θ̇_yaw|/σ1).
+/// θ̇_yaw tracking: exp(−|θ̇_yaw^des − θ̇_yaw|/σ1) (or the squared kernel).
 pub fn yaw_rate_tracking(r: &RewardInput) -> f32 {
-    (-(r.command[2] - r.state.base_ang_vel.z).abs() / r.k.sigma1).exp()
+    r.k.tracking_kernel.of(r.command[2] - r.state.base_ang_vel.z, r.k.sigma1)
 }
 
-/// v_cof tracking: exp(−‖v_xy^des − v_cof‖/σ1).
+/// v_cof tracking: exp(−‖v_xy^des − v_cof‖/σ1) (or the squared kernel).
 pub fn cof_vel_tracking(r: &RewardInput) -> f32 {
     let e = Vector2::new(r.command[0], r.command[1]) - r.cof_velocity.xy();
-    (-e.norm() / r.k.sigma1).exp()
+    r.k.tracking_kernel.of(e.norm(), r.k.sigma1)
 }
 
 /// Gravitational moment about the CoF (§3.2.1): exp(−|M_g|/σ_g), F_g = m·g.
@@ -345,7 +369,10 @@ pub fn naive_feet_air_time(r: &RewardInput) -> f32 {
     if Vector2::new(r.command[0], r.command[1]).norm() <= 0.1 {
         return 0.0;
     }
-    (0..NUM_LEGS).filter(|&l| r.first_contact[l]).map(|l| r.feet_air_time[l] - r.k.naive_air_time).sum()
+    (0..NUM_LEGS)
+        .filter(|&l| r.first_contact[l] && locomotion_foot(r, l))
+        .map(|l| r.feet_air_time[l] - r.k.naive_air_time)
+        .sum()
 }
 
 // ---- Table 3: manipulation & base command ----
@@ -394,17 +421,24 @@ pub struct Term {
     pub weight: f32,
     /// The term.
     pub f: TermFn,
+    /// A task term (command or goal tracking), which the curriculum's shaping scale leaves alone.
+    pub task: bool,
 }
 
 const fn t(name: &'static str, weight: f32, f: TermFn) -> Term {
-    Term { name, weight, f }
+    Term { name, weight, f, task: false }
+}
+
+/// A task term (see [`Term::task`]).
+const fn task(name: &'static str, weight: f32, f: TermFn) -> Term {
+    Term { name, weight, f, task: true }
 }
 
 /// Table 2's task and auxiliary rows, shared by the CoF, CoP and VHIP variants.
 const LOCOMOTION_COMMON: &[Term] = &[
-    t("lin_vel_xy_tracking", 1.0, lin_vel_xy_tracking),
-    t("yaw_rate_tracking", 1.0, yaw_rate_tracking),
-    t("cof_vel_tracking", 1.0, cof_vel_tracking),
+    task("lin_vel_xy_tracking", 1.0, lin_vel_xy_tracking),
+    task("yaw_rate_tracking", 1.0, yaw_rate_tracking),
+    task("cof_vel_tracking", 1.0, cof_vel_tracking),
     t("orientation", 1.0, orientation),
     t("lin_vel_z", -1.0, lin_vel_z),
     t("ang_vel_xy", -0.05, ang_vel_xy),
@@ -417,6 +451,8 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("feet_slip", -0.12, feet_slip),
     t("collision", -1.0, collision),
     t("joint_limits", -1.0, locomotion_joint_limits),
+    // Not in Table 2 (weight 0: the paper's set); legged_gym's stepping reward, on request.
+    t("feet_air_time", 0.0, naive_feet_air_time),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).
@@ -432,8 +468,8 @@ const BALANCE_VHIP: &[Term] = &[
 ];
 /// legged_gym's default Go1/A1 locomotion rewards.
 const NAIVE: &[Term] = &[
-    t("tracking_lin_vel", 1.0, naive_lin_vel_tracking),
-    t("tracking_ang_vel", 0.5, naive_ang_vel_tracking),
+    task("tracking_lin_vel", 1.0, naive_lin_vel_tracking),
+    task("tracking_ang_vel", 0.5, naive_ang_vel_tracking),
     t("lin_vel_z", -2.0, lin_vel_z),
     t("ang_vel_xy", -0.05, ang_vel_xy),
     t("torques", -1e-5, naive_torques),
@@ -451,8 +487,8 @@ const NAIVE: &[Term] = &[
 /// (150 iterations at reward 0). The printed value is one config line away:
 /// `[task.manipulation_rewards.weights] joint_acc = -1.0`.
 const MANIPULATION: &[Term] = &[
-    t("goal_tracking", 1.0, goal_tracking),
-    t("projected_goal_tracking", 5.0, projected_goal_tracking),
+    task("goal_tracking", 1.0, goal_tracking),
+    task("projected_goal_tracking", 5.0, projected_goal_tracking),
     t("action", -0.04, action_magnitude),
     t("action_rate", -0.04, action_rate),
     t("action_smoothness", -0.04, action_smoothness),
@@ -564,9 +600,16 @@ impl RewardSet {
 
     /// Writes each term's weighted (and dt-scaled) value into `out` and combines them.
     pub fn evaluate(&self, input: &RewardInput, out: &mut [f32]) -> StepReward {
+        self.evaluate_shaped(input, 1.0, out)
+    }
+
+    /// As [`Self::evaluate`], with every non-task term's weight times `shaping` (the
+    /// curriculum's scale).
+    pub fn evaluate_shaped(&self, input: &RewardInput, shaping: f32, out: &mut [f32]) -> StepReward {
         let (mut pos, mut neg) = (0.0, 0.0);
         for (t, o) in self.terms.iter().zip(out.iter_mut()) {
-            *o = t.weight * (t.f)(input) * self.scale;
+            let w = if t.task { t.weight } else { t.weight * shaping };
+            *o = w * (t.f)(input) * self.scale;
             if *o >= 0.0 {
                 pos += *o;
             } else {

@@ -75,6 +75,21 @@ fn the_locomotion_observation_is_the_layout_filled_from_the_state() {
 }
 
 #[test]
+fn with_privileged_base_velocity_the_encoder_also_sees_v_b() {
+    let cfg = TaskConfig { privileged_base_velocity: true, ..quiet_config() };
+    let mut task = LocomotionTask::new(model(), cfg, 2, 5, Some(1)).unwrap();
+    task.step(&[0.1; 2 * 12]);
+    let (d, p) = (task.layout().size(), task.privileged_layout().size());
+    assert_eq!(p, 3 + 3 + 3 + 14);
+    let (mut obs, mut privileged) = (vec![0.0; 2 * d], vec![f32::NAN; 2 * p]);
+    task.observe(&mut obs, &mut privileged);
+    for i in 0..2 {
+        let v: Vec<f32> = task.sim().state(i).base_lin_vel.iter().map(|x| x * 2.0).collect();
+        assert_eq!(block(task.privileged_layout(), &privileged[i * p..(i + 1) * p], "base_lin_vel"), &v[..]);
+    }
+}
+
+#[test]
 fn the_manipulation_legs_locomotion_actions_have_no_effect_on_the_robot() {
     let cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
     let mut a = LocomotionTask::new(model(), cfg.clone(), 4, 9, Some(1)).unwrap();

@@ -77,25 +77,25 @@ fn the_foot_holds_its_stance_before_it_moves_and_a_zero_reach_keeps_it_there() {
 }
 
 #[test]
-fn the_curriculum_ramps_the_reach_with_progress() {
-    let c = Curriculum { reach_ramp: [0.2, 0.6], reach_start: 0.1 };
-    assert_eq!(c.reach_scale(0.0), 0.1);
-    assert_eq!(c.reach_scale(0.2), 0.1);
-    assert!((c.reach_scale(0.4) - 0.55).abs() < 1e-6);
-    assert_eq!(c.reach_scale(0.6), 1.0);
-    assert_eq!(c.reach_scale(1.0), 1.0);
-    let none = Curriculum { reach_ramp: [0.0, 0.0], reach_start: 0.1 };
-    assert_eq!(none.reach_scale(0.0), 1.0, "an empty ramp is full reach from the start");
-    assert!(
-        Curriculum { reach_ramp: [0.6, 0.2], reach_start: 0.1 }
-            .validate()
-            .unwrap_err()
-            .contains("curriculum.reach_ramp")
-    );
-    assert!(
-        Curriculum { reach_ramp: [0.0, 0.5], reach_start: 1.5 }
-            .validate()
-            .unwrap_err()
-            .contains("curriculum.reach_start")
-    );
+fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
+    let c = Curriculum { reach_ramp: [0.2, 0.6], reach_start: 0.1, shaping_ramp: [0.0, 0.5], shaping_start: 0.2 };
+    let reach = |p: f32| c.at(p).reach;
+    assert_eq!(reach(0.0), 0.1);
+    assert_eq!(reach(0.2), 0.1);
+    assert!((reach(0.4) - 0.55).abs() < 1e-6);
+    assert_eq!(reach(0.6), 1.0);
+    assert_eq!(reach(1.0), 1.0);
+    let shaping = |p: f32| c.at(p).shaping;
+    assert_eq!(shaping(0.0), 0.2);
+    assert!((shaping(0.25) - 0.6).abs() < 1e-6);
+    assert_eq!(shaping(0.5), 1.0);
+    assert_eq!(shaping(0.9), 1.0);
+    let none = Curriculum { reach_ramp: [0.0, 0.0], ..c.clone() };
+    assert_eq!(none.at(0.0).reach, 1.0, "an empty ramp is full reach from the start");
+    assert_eq!(Curriculum::default().at(0.0).shaping, 1.0, "no shaping ramp by default: the paper's weights");
+    let bad = |c: Curriculum| c.validate().unwrap_err();
+    assert!(bad(Curriculum { reach_ramp: [0.6, 0.2], ..c.clone() }).contains("curriculum.reach_ramp"));
+    assert!(bad(Curriculum { reach_start: 1.5, ..c.clone() }).contains("curriculum.reach_start"));
+    assert!(bad(Curriculum { shaping_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.shaping_ramp"));
+    assert!(bad(Curriculum { shaping_start: -0.1, ..c }).contains("curriculum.shaping_start"));
 }

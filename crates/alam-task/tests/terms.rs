@@ -6,7 +6,7 @@ use alam_sim::{RobotState, center_of_pressure};
 use alam_task::actions::{CommandRanges, compose_targets, select_locomotion_action};
 use alam_task::geometry::{ReachSphere, centroid_of_feet, gravitational_moment, smallest_height_triangle};
 use alam_task::legs::{LegName, LegSelection, LegSelector, leg_states};
-use alam_task::rewards::{self, Combine, GoalInput, RewardConstants, RewardInput, RewardSet};
+use alam_task::rewards::{self, Balance, Combine, GoalInput, RewardConstants, RewardInput, RewardSet, TrackingKernel};
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 fn v(x: f32, y: f32, z: f32) -> Vector3<f32> {
@@ -357,10 +357,10 @@ fn leg_selection_picks_the_nearest_hip_and_holds_inside_the_hysteresis_band() {
 
 #[test]
 fn the_three_ways_to_combine_terms() {
-    // Two terms: +0.3 (orientation-like) and −0.5 (penalty-like), weighted.
+    // Two terms: +0.3 (a task term) and −0.5 (penalty-like), weighted.
     let terms = vec![
-        rewards::Term { name: "p", weight: 0.3, f: |_| 1.0 },
-        rewards::Term { name: "n", weight: -0.5, f: |_| 1.0 },
+        rewards::Term { name: "p", weight: 0.3, f: |_| 1.0, task: true },
+        rewards::Term { name: "n", weight: -0.5, f: |_| 1.0, task: false },
     ];
     let s = known_state();
     let k = RewardConstants::default();
@@ -375,6 +375,12 @@ fn the_three_ways_to_combine_terms() {
     // The logged values are the weighted terms whatever the combination.
     RewardSet::new(terms.clone(), &Default::default(), None, Combine::ClipAtZero, "x").unwrap().evaluate(&r, &mut out);
     assert_eq!(out, [0.3, -0.5]);
+    // The curriculum's shaping scale weighs the non-task terms only.
+    let shaped =
+        RewardSet::new(terms, &Default::default(), None, Combine::Sum, "x").unwrap().evaluate_shaped(&r, 0.1, &mut out);
+    assert_close!(out[1], -0.05);
+    assert_eq!(out[0], 0.3);
+    assert_close!(shaped.total, 0.25);
 }
 
 #[test]
@@ -394,4 +400,22 @@ fn locomotion_penalties_skip_the_manipulation_leg_unless_asked() {
     assert_eq!(rewards::locomotion_joint_limits(&r_all) - rewards::locomotion_joint_limits(&r_only), 1.0);
     assert_eq!(rewards::joint_limits(&r_only), 3.0, "Table 3's count is every joint's");
     assert!(rewards::torques(&r_all) > rewards::torques(&r_only));
+}
+
+#[test]
+fn the_squared_tracking_kernel_is_legged_gyms_and_air_time_counts_locomotion_feet_only() {
+    let s = known_state();
+    let k = RewardConstants { tracking_kernel: TrackingKernel::Squared, ..RewardConstants::default() };
+    let legs = leg_states(Some(2));
+    let r = RewardInput { command: [0.6, 0.0, 0.2], cof_velocity: v(0.4, 0.1, 0.0), ..input(&s, legs, &k) };
+    let e = |x: f32| x.exp();
+    assert_close!(rewards::lin_vel_xy_tracking(&r), e(-(0.1f32 * 0.1 + 0.1 * 0.1) / 0.25));
+    assert_close!(rewards::yaw_rate_tracking(&r), e(-0.2 * 0.2 / 0.25));
+    assert_close!(rewards::cof_vel_tracking(&r), e(-(0.2f32 * 0.2 + 0.1 * 0.1) / 0.25));
+    // FR lands after 0.7 s, the manipulation foot RR after 0.9 s: only FR counts.
+    let r = RewardInput { feet_air_time: [0.7, 0.0, 0.9, 0.0], first_contact: [true, false, true, false], ..r };
+    assert_close!(rewards::naive_feet_air_time(&r), 0.2);
+    // Table 2's set carries the term at weight 0 (the paper's reading).
+    let term = rewards::locomotion_terms(Balance::Cof).into_iter().find(|t| t.name == "feet_air_time").unwrap();
+    assert_eq!(term.weight, 0.0);
 }

@@ -2,6 +2,7 @@
 //! jsonschemas, so Foxglove's plot panel can graph any field over `iteration`.
 
 use alam_ppo::IterationStats;
+use alam_task::curriculum::Schedule;
 use serde_json::{Map, Value, json};
 
 use crate::envs::{BalanceWindows, EpisodeStats, EpisodeWindow};
@@ -28,7 +29,7 @@ pub fn ppo_record(
     term_names: &[&str],
     env_steps: u64,
     policy_dt: f64,
-    reach_scale: Option<f32>,
+    schedule: Option<Schedule>,
 ) -> Value {
     let terms: Map<String, Value> =
         term_names.iter().zip(ep.term_means()).map(|(n, v)| (n.to_string(), json!(v))).collect();
@@ -44,7 +45,8 @@ pub fn ppo_record(
         "three_leg": leg_record(&windows.three_leg, ep.ended.iter().filter(|e| !e.four_leg).count(), policy_dt),
         "four_leg": leg_record(&windows.four_leg, ep.ended.iter().filter(|e| e.four_leg).count(), policy_dt),
         "negative_sum_share": ep.negative_sum_share(),
-        "reach_scale": reach_scale,
+        "reach_scale": schedule.map(|c| c.reach),
+        "shaping_scale": schedule.map(|c| c.shaping),
         "terms": terms,
         "policy_loss": u.policy_loss,
         "value_loss": u.value_loss,
@@ -88,6 +90,7 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
         "update_seconds",
         "negative_sum_share",
         "reach_scale",
+        "shaping_scale",
     ];
     let mut props: Map<String, Value> = fields.iter().map(|f| (f.to_string(), number())).collect();
     props.insert("stage".into(), json!({ "type": "string" }));

@@ -16,6 +16,7 @@ use alam_ppo::adaptation::AdaptationTrainer;
 use alam_ppo::student::Student;
 use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
 use alam_robot::RobotModel;
+use alam_task::curriculum::Schedule;
 use alam_task::{LocomotionTask, ManipulationTask, TaskError};
 use burn::tensor::Device;
 use serde_json::Value;
@@ -160,9 +161,9 @@ fn format_seconds(s: f64) -> String {
 /// An env whose step statistics can be taken.
 trait Stats {
     fn take_stats(&mut self) -> EpisodeStats;
-    /// Tells the task the stage's training progress (its curriculum); returns the scripted
-    /// leg's reach scale where the task has one.
-    fn set_progress(&mut self, _progress: f32) -> Option<f32> {
+    /// Tells the task the stage's training progress (its curriculum); returns the schedule
+    /// where the task has one.
+    fn set_progress(&mut self, _progress: f32) -> Option<Schedule> {
         None
     }
     /// Logs each of the first envs' body poses at `t`.
@@ -173,9 +174,8 @@ impl Stats for LocomotionEnv {
     fn take_stats(&mut self) -> EpisodeStats {
         self.stats.take()
     }
-    fn set_progress(&mut self, progress: f32) -> Option<f32> {
-        self.task.set_progress(progress);
-        Some(self.task.reach_scale())
+    fn set_progress(&mut self, progress: f32) -> Option<Schedule> {
+        Some(self.task.set_progress(progress))
     }
     fn log_scene(&self, log: &McapLog, names: &[String], t: f64) {
         for i in 0..self.task.num_envs() {
@@ -381,13 +381,12 @@ fn ppo_stage<E: VecEnv + Stats>(
     let policy_dt = ctx.cfg.task.policy_dt() as f64;
     let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     while runner.iteration < total {
-        let reach_scale = env.set_progress(runner.iteration as f32 / total as f32);
+        let schedule = env.set_progress(runner.iteration as f32 / total as f32);
         let st = runner.iterate(&mut env);
         let ep = env.take_stats();
         windows.add(&ep.ended);
         let it = runner.iteration;
-        let record =
-            metrics::ppo_record(stage.name(), &st, &ep, &windows, term_names, it * batch, policy_dt, reach_scale);
+        let record = metrics::ppo_record(stage.name(), &st, &ep, &windows, term_names, it * batch, policy_dt, schedule);
         ctx.log.log_json(&topic, &schema, &record, now());
         let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
         let busy = st.rollout_seconds + st.update_seconds;
