@@ -22,11 +22,21 @@ pub struct Curriculum {
     pub shaping_ramp: [f32; 2],
     /// That weight scale before its ramp.
     pub shaping_start: f32,
+    /// Progress up to which every episode walks on four legs, and from which on the share of
+    /// such extra four-leg episodes falls linearly to none (only `p_all_locomotion`'s); [0, 0]:
+    /// the task's mix from the start.
+    pub four_leg_ramp: [f32; 2],
 }
 
 impl Default for Curriculum {
     fn default() -> Self {
-        Self { reach_ramp: [0.0, 0.2], reach_start: 0.1, shaping_ramp: [0.0, 0.0], shaping_start: 1.0 }
+        Self {
+            reach_ramp: [0.0, 0.2],
+            reach_start: 0.1,
+            shaping_ramp: [0.0, 0.0],
+            shaping_start: 1.0,
+            four_leg_ramp: [0.0, 0.0],
+        }
     }
 }
 
@@ -37,11 +47,18 @@ pub struct Schedule {
     pub reach: f32,
     /// The weight scale of Table 2's balance and auxiliary terms.
     pub shaping: f32,
+    /// Share of episodes put on four legs before the task's own draw.
+    pub four_leg: f32,
 }
 
 impl Schedule {
-    /// No curriculum: full reach, full weights (eval, adaptation, a fresh task).
-    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0 };
+    /// No curriculum: full reach, full weights, the task's leg mix (eval, adaptation, a fresh task).
+    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0 };
+
+    /// The probability that an episode walks on four legs, given the task's `p_all_locomotion`.
+    pub fn p_all_locomotion(&self, p_all_locomotion: f32) -> f32 {
+        self.four_leg + (1.0 - self.four_leg) * p_all_locomotion
+    }
 }
 
 /// `start` up to the ramp [a, b], linear through it, 1 after it.
@@ -62,14 +79,17 @@ impl Curriculum {
         Schedule {
             reach: ramp(self.reach_ramp, self.reach_start, progress),
             shaping: ramp(self.shaping_ramp, self.shaping_start, progress),
+            four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, progress),
         }
     }
 
     /// Checks ranges; the error names the key.
     pub fn validate(&self) -> Result<(), String> {
-        for (key, [a, b], start) in
-            [("reach", self.reach_ramp, self.reach_start), ("shaping", self.shaping_ramp, self.shaping_start)]
-        {
+        for (key, [a, b], start) in [
+            ("reach", self.reach_ramp, self.reach_start),
+            ("shaping", self.shaping_ramp, self.shaping_start),
+            ("four_leg", self.four_leg_ramp, 0.0),
+        ] {
             if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
                 return Err(format!("curriculum.{key}_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));
             }

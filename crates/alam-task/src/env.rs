@@ -370,7 +370,7 @@ impl LocomotionTask {
         let Self { sim, envs, cfg, kinematics, soft_limits, .. } = &mut task;
         for (i, e) in envs.iter_mut().enumerate() {
             randomize_episode_clock(sim, i, cfg, &mut e.rng);
-            begin_loco_episode(e, sim.state(i), cfg, kinematics, soft_limits);
+            begin_loco_episode(e, sim.state(i), cfg, kinematics, soft_limits, Schedule::FULL);
         }
         Ok(task)
     }
@@ -387,8 +387,8 @@ impl LocomotionTask {
     /// four legs) and, with `zero_command`, a base command of zero throughout (eval).
     pub fn fix_episodes(&mut self, i: usize, leg: Option<usize>, zero_command: bool) {
         self.envs[i].fixed = Some((leg, zero_command));
-        let Self { sim, envs, cfg, kinematics, soft_limits, .. } = self;
-        begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits);
+        let Self { sim, envs, cfg, kinematics, soft_limits, schedule, .. } = self;
+        begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits, *schedule);
     }
 
     /// Env `i`'s base command c = (v_x, v_y, θ̇_yaw), base frame.
@@ -492,7 +492,7 @@ impl LocomotionTask {
         if sim.reset_done() > 0 {
             for i in 0..n {
                 if out.done[i] {
-                    begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits);
+                    begin_loco_episode(&mut envs[i], sim.state(i), cfg, kinematics, soft_limits, *schedule);
                 }
             }
         }
@@ -538,10 +538,11 @@ fn begin_loco_episode(
     cfg: &TaskConfig,
     kin: &[LegKinematics; NUM_LEGS],
     soft_limits: &[[[f32; 2]; 3]; NUM_LEGS],
+    schedule: Schedule,
 ) {
     e.manipulation_leg = match e.fixed {
         Some((leg, _)) => leg,
-        None => sample_manipulation_leg(&mut e.rng, cfg.p_all_locomotion),
+        None => sample_manipulation_leg(&mut e.rng, schedule.p_all_locomotion(cfg.p_all_locomotion)),
     };
     e.legs = leg_states(e.manipulation_leg);
     e.command = loco_command(e, cfg);

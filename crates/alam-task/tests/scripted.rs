@@ -1,7 +1,7 @@
 //! The scripted manipulation leg of locomotion training and the curriculum that grows its reach.
 
 use alam_robot::{LegKinematics, RobotModel};
-use alam_task::curriculum::Curriculum;
+use alam_task::curriculum::{Curriculum, Schedule};
 use alam_task::scripted::{ScriptedLeg, ScriptedLegConfig, ScriptedLegModel};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -78,7 +78,13 @@ fn the_foot_holds_its_stance_before_it_moves_and_a_zero_reach_keeps_it_there() {
 
 #[test]
 fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
-    let c = Curriculum { reach_ramp: [0.2, 0.6], reach_start: 0.1, shaping_ramp: [0.0, 0.5], shaping_start: 0.2 };
+    let c = Curriculum {
+        reach_ramp: [0.2, 0.6],
+        reach_start: 0.1,
+        shaping_ramp: [0.0, 0.5],
+        shaping_start: 0.2,
+        four_leg_ramp: [0.1, 0.3],
+    };
     let reach = |p: f32| c.at(p).reach;
     assert_eq!(reach(0.0), 0.1);
     assert_eq!(reach(0.2), 0.1);
@@ -90,6 +96,12 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!((shaping(0.25) - 0.6).abs() < 1e-6);
     assert_eq!(shaping(0.5), 1.0);
     assert_eq!(shaping(0.9), 1.0);
+    // Every episode on four legs up to 0.1, none extra from 0.3 on.
+    let p_all = |p: f32| c.at(p).p_all_locomotion(0.2);
+    assert_eq!(p_all(0.05), 1.0);
+    assert!((p_all(0.2) - 0.6).abs() < 1e-6);
+    assert_eq!(p_all(0.3), 0.2);
+    assert_eq!(Schedule::FULL.p_all_locomotion(0.2), 0.2);
     let none = Curriculum { reach_ramp: [0.0, 0.0], ..c.clone() };
     assert_eq!(none.at(0.0).reach, 1.0, "an empty ramp is full reach from the start");
     assert_eq!(Curriculum::default().at(0.0).shaping, 1.0, "no shaping ramp by default: the paper's weights");
@@ -97,5 +109,6 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { reach_ramp: [0.6, 0.2], ..c.clone() }).contains("curriculum.reach_ramp"));
     assert!(bad(Curriculum { reach_start: 1.5, ..c.clone() }).contains("curriculum.reach_start"));
     assert!(bad(Curriculum { shaping_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.shaping_ramp"));
-    assert!(bad(Curriculum { shaping_start: -0.1, ..c }).contains("curriculum.shaping_start"));
+    assert!(bad(Curriculum { shaping_start: -0.1, ..c.clone() }).contains("curriculum.shaping_start"));
+    assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c }).contains("curriculum.four_leg_ramp"));
 }
