@@ -383,6 +383,18 @@ impl LocomotionTask {
         self.schedule
     }
 
+    /// The same envs with every episode begun anew under the curriculum at `progress`: envs
+    /// rebuilt mid-stage (training's checkpoints) start where the stage is, not at
+    /// [`Schedule::FULL`] (which would put the four-legs-first phase's envs on three legs).
+    pub fn restarted_at(mut self, progress: f32) -> Self {
+        let schedule = self.set_progress(progress);
+        let Self { sim, envs, cfg, kinematics, soft_limits, .. } = &mut self;
+        for (i, e) in envs.iter_mut().enumerate() {
+            begin_loco_episode(e, sim.state(i), cfg, kinematics, soft_limits, schedule);
+        }
+        self
+    }
+
     /// Fixes env `i`'s episodes, from a new one begun now: the manipulation leg `leg` (None:
     /// four legs) and, with `zero_command`, a base command of zero throughout (eval).
     pub fn fix_episodes(&mut self, i: usize, leg: Option<usize>, zero_command: bool) {

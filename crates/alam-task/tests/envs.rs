@@ -262,3 +262,17 @@ fn config_selects_baselines_with_one_line_and_rejects_unknown_keys() {
     let err = LocomotionTask::new(model(), cfg, 1, 0, Some(1)).err().unwrap().to_string();
     assert!(err.contains("no_such_term"), "{err}");
 }
+
+#[test]
+fn envs_restarted_mid_stage_begin_under_the_curriculum_there() {
+    let mut cfg = quiet_config();
+    cfg.curriculum.four_leg_ramp = [0.2, 0.4];
+    let four_legs = |task: &LocomotionTask| (0..task.num_envs()).filter(|&i| task.leg_states(i) == [true; 4]).count();
+    // Built as eval builds it: the task's mix (p_all_locomotion 0.2), so some envs on three legs.
+    let fresh = LocomotionTask::new(model(), cfg.clone(), 32, 4, Some(1)).unwrap();
+    assert!(four_legs(&fresh) < 32, "the task's own mix puts some of 32 envs on three legs");
+    // Rebuilt at 10 % of the stage: inside the four-legs-first phase, so every env on four legs.
+    let early = LocomotionTask::new(model(), cfg.clone(), 32, 4, Some(1)).unwrap().restarted_at(0.1);
+    assert_eq!(four_legs(&early), 32);
+    assert_eq!(early.schedule(), cfg.curriculum.at(0.1));
+}

@@ -311,8 +311,9 @@ const POOL: Option<usize> = None;
 fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let s = &cfg.locomotion;
-    let make = |seed: u64| -> Result<LocomotionEnv, TrainError> {
-        Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?))
+    let make = |seed: u64, progress: f32| -> Result<LocomotionEnv, TrainError> {
+        let task = LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?;
+        Ok(LocomotionEnv::new(task.restarted_at(progress)))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
         let task_cfg = cfg.task.watched();
@@ -330,7 +331,7 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
     let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let s = &cfg.manipulation;
-    let make = |seed: u64| -> Result<ManipulationEnv, TrainError> {
+    let make = |seed: u64, _progress: f32| -> Result<ManipulationEnv, TrainError> {
         let task = ManipulationTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?;
         Ok(ManipulationEnv::new(task, Student::from_checkpoints(&loco, &adapt, s.envs)?))
     };
@@ -351,13 +352,14 @@ fn ppo_stage<E: VecEnv + Stats>(
     ctx: &mut Context,
     stage: Stage,
     s: &PpoStageConfig,
-    make_env: impl Fn(u64) -> Result<E, TrainError>,
+    // Builds the envs for a seed, their first episodes under the curriculum at a progress.
+    make_env: impl Fn(u64, f32) -> Result<E, TrainError>,
     term_names: &[&str],
     scene: impl Fn(&Context, &Runner) -> Result<(), TrainError>,
 ) -> Result<Option<u64>, TrainError> {
     let run = ctx.opts.run.clone();
     let seed = ctx.cfg.seed;
-    let mut env = make_env(stage_seed(seed, stage, 0))?;
+    let mut env = make_env(stage_seed(seed, stage, 0), 0.0)?;
     let mut runner = Runner::new(
         &env,
         s.ppo.clone(),
@@ -365,15 +367,16 @@ fn ppo_stage<E: VecEnv + Stats>(
         learner_seed(seed, stage),
         Device::flex().autodiff(),
     );
+    let total = s.iterations;
+    let progress = |it: u64| it as f32 / total as f32;
     if let Some((it, path)) = run.latest_checkpoint(stage) {
         runner.load(&path)?;
         // The envs restart here, as they did in the run that wrote the checkpoint.
-        env = make_env(stage_seed(seed, stage, it))?;
+        env = make_env(stage_seed(seed, stage, it), progress(it))?;
         runner.reset_episodes();
         ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
     }
     let (topic, schema) = (format!("/train/{}", stage.name()), metrics::ppo_schema(stage.name(), term_names));
-    let total = s.iterations;
     let start = runner.iteration;
     let batch = (s.envs * s.ppo.steps_per_env) as u64;
     ctx.progress.stage_begin(stage, start, total);
@@ -381,7 +384,7 @@ fn ppo_stage<E: VecEnv + Stats>(
     let policy_dt = ctx.cfg.task.policy_dt() as f64;
     let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     while runner.iteration < total {
-        let schedule = env.set_progress(runner.iteration as f32 / total as f32);
+        let schedule = env.set_progress(progress(runner.iteration));
         let st = runner.iterate(&mut env);
         let ep = env.take_stats();
         windows.add(&ep.ended);
@@ -416,7 +419,7 @@ fn ppo_stage<E: VecEnv + Stats>(
             if stopping {
                 return Ok(Some(it));
             }
-            env = make_env(stage_seed(seed, stage, it))?;
+            env = make_env(stage_seed(seed, stage, it), progress(it))?;
             runner.reset_episodes();
         }
     }
