@@ -23,11 +23,21 @@ pub struct ScriptedLegConfig {
     /// Seconds the foot holds its stance when an episode starts, drawn uniformly: the policy
     /// sees ℓ at once and can shift its weight before the leg lifts ([0, 0]: lifts at once).
     pub hold_seconds: [f32; 2],
+    /// Goals only where nearest-hip leg selection (§3.3) would give this leg the goal: its own
+    /// quadrant of the base frame (in front of the trunk's centre for a front leg, on its own
+    /// side); false: anywhere in the sphere, under and across the trunk too.
+    pub own_quadrant: bool,
 }
 
 impl Default for ScriptedLegConfig {
     fn default() -> Self {
-        Self { move_seconds: [0.8, 2.5], reach_fraction: 0.9, min_z: -0.2, hold_seconds: [0.5, 2.0] }
+        Self {
+            move_seconds: [0.8, 2.5],
+            reach_fraction: 0.9,
+            min_z: -0.2,
+            hold_seconds: [0.5, 2.0],
+            own_quadrant: false,
+        }
     }
 }
 
@@ -127,14 +137,16 @@ fn uniform(rng: &mut impl Rng, [lo, hi]: [f32; 2]) -> f32 {
     if lo < hi { rng.random_range(lo..hi) } else { lo }
 }
 
-/// A foot goal (base frame) uniform in the leg's reach sphere, above `min_z`.
+/// A foot goal (base frame) uniform in the leg's reach sphere, above `min_z` (and in the leg's
+/// own quadrant where `own_quadrant`).
 pub fn random_foot_goal(kin: &LegKinematics, cfg: &ScriptedLegConfig, rng: &mut impl Rng) -> Vector3<f32> {
     let r = kin.max_reach() * cfg.reach_fraction;
     let hip = kin.hip_position();
     loop {
         let p = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
         let goal = hip + p * r;
-        if p.norm() <= 1.0 && goal.z >= cfg.min_z {
+        let own = !cfg.own_quadrant || (goal.x * hip.x >= 0.0 && goal.y * hip.y >= 0.0);
+        if p.norm() <= 1.0 && goal.z >= cfg.min_z && own {
             return goal;
         }
     }

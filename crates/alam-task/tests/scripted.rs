@@ -112,3 +112,21 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { shaping_start: -0.1, ..c.clone() }).contains("curriculum.shaping_start"));
     assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c }).contains("curriculum.four_leg_ramp"));
 }
+
+#[test]
+fn own_quadrant_goals_stay_on_the_legs_side_of_the_trunk() {
+    let model = RobotModel::go1();
+    let mut rng = StdRng::seed_from_u64(3);
+    let own = ScriptedLegConfig { own_quadrant: true, ..ScriptedLegConfig::default() };
+    for leg in 0..4 {
+        let kin = LegKinematics::new(&model, leg);
+        let hip = kin.hip_position();
+        let inside = |g: nalgebra::Vector3<f32>| g.x * hip.x >= 0.0 && g.y * hip.y >= 0.0;
+        let draws = |cfg: &ScriptedLegConfig, rng: &mut StdRng| {
+            (0..2000).filter(|_| inside(alam_task::scripted::random_foot_goal(&kin, cfg, rng))).count()
+        };
+        assert_eq!(draws(&own, &mut rng), 2000, "leg {leg}");
+        let anywhere = draws(&ScriptedLegConfig::default(), &mut rng);
+        assert!(anywhere < 1600, "leg {leg}: the whole sphere reaches across the trunk ({anywhere}/2000 inside)");
+    }
+}
