@@ -22,6 +22,8 @@ pub struct Curriculum {
     pub shaping_ramp: [f32; 2],
     /// That weight scale before its ramp.
     pub shaping_start: f32,
+    /// That weight scale after its ramp (1: Table 2's weights, the paper's).
+    pub shaping_end: f32,
     /// Progress up to which every episode walks on four legs, and from which on the share of
     /// such extra four-leg episodes falls linearly to none (only `p_all_locomotion`'s); [0, 0]:
     /// the task's mix from the start.
@@ -35,6 +37,7 @@ impl Default for Curriculum {
             reach_start: 0.1,
             shaping_ramp: [0.0, 0.0],
             shaping_start: 1.0,
+            shaping_end: 1.0,
             four_leg_ramp: [0.0, 0.0],
         }
     }
@@ -61,8 +64,8 @@ impl Schedule {
     }
 }
 
-/// `start` up to the ramp [a, b], linear through it, 1 after it.
-fn ramp([a, b]: [f32; 2], start: f32, progress: f32) -> f32 {
+/// `start` up to the ramp [a, b], linear through it, `end` after it.
+fn ramp([a, b]: [f32; 2], start: f32, end: f32, progress: f32) -> f32 {
     let t = if progress >= b {
         1.0
     } else if progress <= a {
@@ -70,16 +73,16 @@ fn ramp([a, b]: [f32; 2], start: f32, progress: f32) -> f32 {
     } else {
         (progress - a) / (b - a)
     };
-    start + (1.0 - start) * t
+    start + (end - start) * t
 }
 
 impl Curriculum {
     /// The schedule at `progress` in [0, 1].
     pub fn at(&self, progress: f32) -> Schedule {
         Schedule {
-            reach: ramp(self.reach_ramp, self.reach_start, progress),
-            shaping: ramp(self.shaping_ramp, self.shaping_start, progress),
-            four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, progress),
+            reach: ramp(self.reach_ramp, self.reach_start, 1.0, progress),
+            shaping: ramp(self.shaping_ramp, self.shaping_start, self.shaping_end, progress),
+            four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, 1.0, progress),
         }
     }
 
@@ -96,6 +99,9 @@ impl Curriculum {
             if !(0.0..=1.0).contains(&start) {
                 return Err(format!("curriculum.{key}_start must be in [0, 1], got {start}"));
             }
+        }
+        if !(self.shaping_end > 0.0 && self.shaping_end <= 1.0) {
+            return Err(format!("curriculum.shaping_end must be in (0, 1], got {}", self.shaping_end));
         }
         Ok(())
     }

@@ -83,6 +83,7 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
         reach_start: 0.1,
         shaping_ramp: [0.0, 0.5],
         shaping_start: 0.2,
+        shaping_end: 1.0,
         four_leg_ramp: [0.1, 0.3],
     };
     let reach = |p: f32| c.at(p).reach;
@@ -96,6 +97,9 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!((shaping(0.25) - 0.6).abs() < 1e-6);
     assert_eq!(shaping(0.5), 1.0);
     assert_eq!(shaping(0.9), 1.0);
+    let lighter = Curriculum { shaping_end: 0.4, ..c.clone() };
+    assert!((lighter.at(0.25).shaping - 0.3).abs() < 1e-6);
+    assert_eq!(lighter.at(0.9).shaping, 0.4);
     // Every episode on four legs up to 0.1, none extra from 0.3 on.
     let p_all = |p: f32| c.at(p).p_all_locomotion(0.2);
     assert_eq!(p_all(0.05), 1.0);
@@ -110,6 +114,7 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { reach_start: 1.5, ..c.clone() }).contains("curriculum.reach_start"));
     assert!(bad(Curriculum { shaping_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.shaping_ramp"));
     assert!(bad(Curriculum { shaping_start: -0.1, ..c.clone() }).contains("curriculum.shaping_start"));
+    assert!(bad(Curriculum { shaping_end: 0.0, ..c.clone() }).contains("curriculum.shaping_end"));
     assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c }).contains("curriculum.four_leg_ramp"));
 }
 
