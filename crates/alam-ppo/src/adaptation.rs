@@ -135,7 +135,7 @@ impl AdaptationModule {
 }
 
 /// The last H observations of every env, oldest first (`envs × H × step`), φ's input.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObsHistory {
     data: Vec<f32>,
     envs: usize,
@@ -166,6 +166,17 @@ impl ObsHistory {
     /// Empties every history.
     pub fn clear(&mut self) {
         self.data.fill(0.0);
+    }
+
+    /// Takes `other`'s histories, which must be of the same shape.
+    pub fn restore(&mut self, other: ObsHistory) -> Result<(), String> {
+        let shape = |h: &ObsHistory| (h.envs, h.history, h.step, h.data.len());
+        if shape(&other) != shape(self) {
+            let ((e, h, s, _), (e2, h2, s2, _)) = (shape(&other), shape(self));
+            return Err(format!("histories of {e} envs × {h} steps × {s} saved, {e2} × {h2} × {s2} here"));
+        }
+        *self = other;
+        Ok(())
     }
 
     /// The histories as a `[envs, H, step]` tensor.
@@ -267,10 +278,19 @@ impl AdaptationTrainer {
         }
     }
 
-    /// Empties every env's history (the envs were rebuilt).
-    pub fn clear_history(&mut self) {
-        self.history.clear();
-        self.fresh.fill(true);
+    /// Every env's history and whether its next observation begins a new one.
+    pub fn histories(&self) -> (ObsHistory, Vec<bool>) {
+        (self.history.clone(), self.fresh.clone())
+    }
+
+    /// Goes on from [`Self::histories`] of a trainer for as many envs.
+    pub fn restore_histories(&mut self, history: ObsHistory, fresh: Vec<bool>) -> Result<(), String> {
+        if fresh.len() != self.fresh.len() {
+            return Err(format!("{} envs saved, {} here", fresh.len(), self.fresh.len()));
+        }
+        self.history.restore(history)?;
+        self.fresh = fresh;
+        Ok(())
     }
 
     /// ẑ for every env from its current history (`envs × latent`).
@@ -293,6 +313,15 @@ impl AdaptationTrainer {
 
     /// Writes φ, its optimiser and the iteration to `dir`, atomically.
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        self.save_with(dir, |_| Ok(()))
+    }
+
+    /// [`Self::save`], with `extra` writing more files into it before it is renamed.
+    pub fn save_with(
+        &self,
+        dir: &Path,
+        extra: impl FnOnce(&Path) -> Result<(), CheckpointError>,
+    ) -> Result<(), CheckpointError> {
         write_dir_atomically(dir, |partial| {
             let invalid = |why: String| CheckpointError::Invalid { path: partial.to_path_buf(), why };
             self.module().clone().save_file(partial.join("module.bpk")).map_err(|e| invalid(e.to_string()))?;
@@ -304,7 +333,8 @@ impl AdaptationTrainer {
                 step: self.step,
                 latent: self.latent,
             };
-            write_json(&partial.join("state.json"), &state)
+            write_json(&partial.join("state.json"), &state)?;
+            extra(partial)
         })
     }
 

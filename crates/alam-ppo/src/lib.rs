@@ -21,4 +21,4 @@ pub mod student;
 pub use checkpoint::CheckpointError;
 pub use env::{Transition, VecEnv};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
-pub use runner::{IterationStats, Runner};
+pub use runner::{IterationStats, RolloutState, Runner};

@@ -67,6 +67,18 @@ fn read_state(dir: &Path) -> Result<LearnerState, CheckpointError> {
     Ok(state)
 }
 
+/// What a runner carries from one iteration to the next besides the learner: the envs'
+/// current (normalised) observations and their running episodes. Saved beside the envs'
+/// own state, it lets training go on from a checkpoint exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutState {
+    obs: Vec<f32>,
+    privileged: Vec<f32>,
+    episode_return: Vec<f32>,
+    episode_length: Vec<u32>,
+    have_obs: bool,
+}
+
 /// Collects rollouts and updates a [`Ppo`] learner.
 pub struct Runner {
     /// The learner.
@@ -135,6 +147,36 @@ impl Runner {
         self.episode_length.fill(0);
         self.have_obs = false;
         self.fold_next = true;
+    }
+
+    /// The envs' observations and running episodes as of now (see [`RolloutState`]).
+    pub fn rollout_state(&self) -> RolloutState {
+        RolloutState {
+            obs: self.obs.clone(),
+            privileged: self.privileged.clone(),
+            episode_return: self.episode_return.clone(),
+            episode_length: self.episode_length.clone(),
+            have_obs: self.have_obs,
+        }
+    }
+
+    /// Goes on from a [`RolloutState`] of a runner of the same sizes (after [`Self::load`]).
+    pub fn restore_rollout_state(&mut self, s: RolloutState) -> Result<(), String> {
+        let fits = s.obs.len() == self.obs.len()
+            && s.privileged.len() == self.privileged.len()
+            && s.episode_return.len() == self.episode_return.len()
+            && s.episode_length.len() == self.episode_length.len();
+        if !fits {
+            return Err(format!(
+                "a rollout state of {} envs, this runner has {}",
+                s.episode_return.len(),
+                self.episode_return.len()
+            ));
+        }
+        (self.obs, self.privileged, self.episode_return, self.episode_length) =
+            (s.obs, s.privileged, s.episode_return, s.episode_length);
+        self.have_obs = s.have_obs;
+        Ok(())
     }
 
     fn observe_normalized(&mut self, env: &mut impl VecEnv, update_stats: bool) {
@@ -273,6 +315,15 @@ impl Runner {
 
     /// Writes a checkpoint directory atomically: `dir.partial/` is filled, then renamed to `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        self.save_with(dir, |_| Ok(()))
+    }
+
+    /// [`Self::save`], with `extra` writing more files into the checkpoint before it is renamed.
+    pub fn save_with(
+        &self,
+        dir: &Path,
+        extra: impl FnOnce(&Path) -> Result<(), CheckpointError>,
+    ) -> Result<(), CheckpointError> {
         write_dir_atomically(dir, |partial| {
             let invalid = |why: String| CheckpointError::Invalid { path: partial.to_path_buf(), why };
             self.ppo.model().clone().save_file(partial.join("model.bpk")).map_err(|e| invalid(e.to_string()))?;
@@ -287,7 +338,8 @@ impl Runner {
                 config: self.ppo.cfg.clone(),
                 sizes: self.sizes,
             };
-            crate::checkpoint::write_json(&partial.join("state.json"), &state)
+            crate::checkpoint::write_json(&partial.join("state.json"), &state)?;
+            extra(partial)
         })
     }
 

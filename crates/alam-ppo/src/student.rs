@@ -77,6 +77,16 @@ impl Student {
         self.history.clear();
     }
 
+    /// Every env's observation history (φ's input).
+    pub fn history(&self) -> &ObsHistory {
+        &self.history
+    }
+
+    /// Goes on from [`Self::history`] of a student for as many envs.
+    pub fn restore_history(&mut self, history: ObsHistory) -> Result<(), String> {
+        self.history.restore(history)
+    }
+
     /// Mean actions (masked) from raw observations (`envs × obs`); `reset` marks the envs whose
     /// episode just began, whose histories start empty.
     pub fn act(&mut self, obs: &[f32], reset: &[bool], mask: &[f32], actions: &mut [f32]) {

@@ -6,15 +6,16 @@ use std::sync::Arc;
 use alam_robot::{NUM_JOINTS, RobotModel};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::config::SimConfig;
+use crate::snapshot::EnvRng;
 use crate::state::RobotState;
-use crate::world::{DomainParams, Go1World, NUM_BODIES, uniform};
+use crate::world::{DomainParams, Go1World, NUM_BODIES, WorldSnapshot, uniform};
 
 /// How the last policy step ended for one env.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum Outcome {
     /// The episode goes on.
     #[default]
@@ -35,9 +36,10 @@ impl Outcome {
 }
 
 /// One env's random stream and episode clock (its state read-out is [`BatchSim::state`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Env {
     /// This env's random stream (resets, randomisation; tasks may draw from it too).
-    pub rng: StdRng,
+    pub rng: EnvRng,
     /// Policy steps since the episode began.
     pub step: u32,
     /// How the last step ended.
@@ -48,6 +50,20 @@ pub struct Env {
 struct Group {
     world: Go1World,
     /// Read-out after the last policy step (or reset), one per robot.
+    states: Vec<RobotState>,
+    envs: Vec<Env>,
+}
+
+/// A whole batch's state (see [`BatchSim::snapshot`]).
+#[derive(Serialize, Deserialize)]
+pub struct BatchSnapshot {
+    groups: Vec<GroupSnapshot>,
+    faults: u64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct GroupSnapshot {
+    world: WorldSnapshot,
     states: Vec<RobotState>,
     envs: Vec<Env>,
 }
@@ -79,11 +95,11 @@ pub struct BatchSim {
 }
 
 /// The random stream of env `index` under `seed` (splitmix64 of both, so streams do not overlap).
-fn env_rng(seed: u64, index: usize) -> StdRng {
+fn env_rng(seed: u64, index: usize) -> EnvRng {
     let mut z = seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    StdRng::seed_from_u64(z ^ (z >> 31))
+    EnvRng::seed_from_u64(z ^ (z >> 31))
 }
 
 /// A rayon pool of `threads` workers (None: one per core).
@@ -229,6 +245,34 @@ impl BatchSim {
         on_pool(&self.pool, || {
             self.groups.par_iter_mut().map(|group| group.reset(cfg, |env| env.outcome.is_done())).sum()
         })
+    }
+
+    /// A copy of every env's state: physics, controllers, read-outs, random streams, clocks.
+    pub fn snapshot(&self) -> BatchSnapshot {
+        let groups = self
+            .groups
+            .iter()
+            .map(|g| GroupSnapshot { world: g.world.snapshot(), states: g.states.clone(), envs: g.envs.clone() })
+            .collect();
+        BatchSnapshot { groups, faults: self.faults }
+    }
+
+    /// Puts every env back in the state of `snapshot`, taken from a batch built alike (same
+    /// model, config and number of envs): the batch goes on exactly as the snapshot's would have.
+    pub fn restore(&mut self, snapshot: BatchSnapshot) -> Result<(), SimError> {
+        let bad = |why: String| SimError::Config(format!("cannot restore the envs: {why}"));
+        if snapshot.groups.len() != self.groups.len() {
+            return Err(bad(format!("{} worlds saved, {} built", snapshot.groups.len(), self.groups.len())));
+        }
+        for (g, s) in self.groups.iter_mut().zip(snapshot.groups) {
+            if s.envs.len() != g.envs.len() || s.states.len() != g.states.len() {
+                return Err(bad(format!("{} envs in a saved world, {} built", s.envs.len(), g.envs.len())));
+            }
+            g.world.restore(s.world).map_err(bad)?;
+            (g.states, g.envs) = (s.states, s.envs);
+        }
+        self.faults = snapshot.faults;
+        Ok(())
     }
 
     /// Resets every env (a new episode for all).

@@ -6,10 +6,12 @@
 mod batch;
 mod config;
 mod ground;
+mod snapshot;
 mod state;
 mod world;
 
-pub use batch::{BatchSim, Env, Outcome, SimError, classify, reset_env, worker_pool};
+pub use batch::{BatchSim, BatchSnapshot, Env, Outcome, SimError, classify, reset_env, worker_pool};
 pub use config::{NOMINAL_FRICTION, RandomizationConfig, ResetConfig, SimConfig};
+pub use snapshot::{EnvRng, array_rows};
 pub use state::{BodyContacts, RobotState, center_of_pressure};
-pub use world::{CONTACT_FORCE_THRESHOLD, DomainParams, Go1World, NUM_BODIES};
+pub use world::{CONTACT_FORCE_THRESHOLD, DomainParams, Go1World, NUM_BODIES, WorldSnapshot};

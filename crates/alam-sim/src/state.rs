@@ -2,9 +2,10 @@
 
 use alam_robot::{NUM_JOINTS, NUM_LEGS};
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 
 /// Everything rewards and observations read from one env after a policy step (world z up).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RobotState {
     /// Trunk frame origin in the world, m.
     pub base_position: Vector3<f32>,
@@ -53,7 +54,7 @@ pub struct RobotState {
 }
 
 /// Which non-foot bodies touch the ground.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct BodyContacts {
     /// The trunk box.
     pub trunk: bool,

@@ -15,13 +15,14 @@ use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngExt};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{RandomizationConfig, SimConfig};
 use crate::ground::{GroundDispatcher, HALF_THICKNESS as GROUND_HALF_THICKNESS, ground_shape};
 use crate::state::RobotState;
 
 /// The 14 randomised parameters R of Table 1: payload, friction and 12 motor strengths.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DomainParams {
     /// Extra trunk mass, kg.
     pub payload: f32,
@@ -101,6 +102,7 @@ struct Layout {
 }
 
 /// One robot's handles and controller state.
+#[derive(Clone, Serialize, Deserialize)]
 struct Robot {
     /// Trunk first, then per leg hip, thigh, calf.
     bodies: [RigidBodyHandle; NUM_BODIES],
@@ -114,6 +116,16 @@ struct Robot {
     q_last: [f32; NUM_JOINTS],
     /// rapier quarantined one of this robot's bodies (non-finite state) since the last reset.
     faulted: bool,
+}
+
+/// Everything of a [`Go1World`] that changes as it runs: rapier's state (bodies, contacts and
+/// their warm-start impulses, islands, broad phase) and each robot's controller.
+#[derive(Serialize, Deserialize)]
+pub struct WorldSnapshot {
+    world: PhysicsWorld,
+    robots: Vec<Robot>,
+    kp: f32,
+    kd: f32,
 }
 
 /// A rapier world with the ground plane and `num_robots` Go1s (one env each).
@@ -327,6 +339,44 @@ impl Go1World {
             q_last: alam_robot::default_joint_pose(),
             faulted: false,
         }
+    }
+
+    /// A copy of the world's state (see [`WorldSnapshot`]).
+    pub fn snapshot(&self) -> WorldSnapshot {
+        let w = &self.world;
+        // PhysicsWorld is not Clone; its parts are (its pipelines are workspace only).
+        let mut world = PhysicsWorld::new();
+        world.gravity = w.gravity;
+        world.integration_parameters = w.integration_parameters;
+        world.islands = w.islands.clone();
+        world.broad_phase = w.broad_phase.clone();
+        world.narrow_phase = w.narrow_phase.clone();
+        world.bodies = w.bodies.clone();
+        world.colliders = w.colliders.clone();
+        world.impulse_joints = w.impulse_joints.clone();
+        world.multibody_joints = w.multibody_joints.clone();
+        world.soft_bodies = w.soft_bodies.clone();
+        WorldSnapshot { world, robots: self.robots.clone(), kp: self.kp, kd: self.kd }
+    }
+
+    /// Puts the world back in the state of `snapshot`, taken from a world built alike (same
+    /// model, config and number of robots); the next steps are those the snapshot's world would
+    /// have taken.
+    pub fn restore(&mut self, snapshot: WorldSnapshot) -> Result<(), String> {
+        if snapshot.robots.len() != self.robots.len() {
+            return Err(format!("a snapshot of {} robots, the world has {}", snapshot.robots.len(), self.robots.len()));
+        }
+        let bodies = |robots: &[Robot]| robots.iter().map(|r| r.bodies).collect::<Vec<_>>();
+        if bodies(&snapshot.robots) != bodies(&self.robots) || !snapshot.world.colliders.contains(self.ground) {
+            return Err("the snapshot's world was built differently".into());
+        }
+        let WorldSnapshot { mut world, robots, kp, kd } = snapshot;
+        // The contact dispatcher is code, not state: serde restores rapier's default one.
+        world.narrow_phase.set_query_dispatcher(GroundDispatcher);
+        self.world = world;
+        self.robots = robots;
+        (self.kp, self.kd) = (kp, kd);
+        Ok(())
     }
 
     /// Number of robots (envs) in this world.

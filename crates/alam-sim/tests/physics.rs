@@ -281,3 +281,35 @@ fn reading_the_state_of_a_standing_robot_is_self_consistent() {
     // The whole-body CoM sits between the feet, a little below the trunk origin.
     assert!((s.com_base.x).abs() < 0.05 && s.com_base.z < 0.0 && s.com_base.z > -0.1, "{:?}", s.com_base);
 }
+
+#[test]
+fn a_restored_snapshot_goes_on_bit_identically() {
+    // Randomised resets inside both halves, contacts and warm starts carried across the cut.
+    let cfg = SimConfig { robots_per_world: 4, episode_seconds: 0.5, ..SimConfig::default() };
+    let envs = 6; // two worlds, the second one partial
+    let dt = cfg.dt * cfg.decimation as f32;
+    let run = |sim: &mut BatchSim, steps: std::ops::Range<usize>| {
+        for step in steps {
+            sim.step(&swing_targets(step as f32 * dt, envs));
+            sim.reset_done();
+        }
+    };
+    let mut through = BatchSim::new(model(), cfg.clone(), envs, 9, Some(1)).unwrap();
+    run(&mut through, 0..40);
+    let bytes = rmp_serde::to_vec(&through.snapshot()).unwrap();
+    run(&mut through, 40..80);
+
+    // Built from another seed: everything that matters comes from the snapshot.
+    let mut resumed = BatchSim::new(model(), cfg.clone(), envs, 10, Some(2)).unwrap();
+    resumed.restore(rmp_serde::from_slice(&bytes).unwrap()).unwrap();
+    run(&mut resumed, 40..80);
+    for i in 0..envs {
+        assert_eq!(through.state(i), resumed.state(i), "env {i}");
+        assert_eq!(through.env(i).step, resumed.env(i).step, "env {i}'s clock");
+    }
+    assert!(through.envs().any(|e| e.step < 40), "episodes were reset after the cut");
+
+    let other = BatchSim::new(model(), cfg, envs + 1, 9, Some(1)).unwrap();
+    let err = resumed.restore(rmp_serde::from_slice(&rmp_serde::to_vec(&other.snapshot()).unwrap()).unwrap());
+    assert!(err.unwrap_err().to_string().contains("restore"), "a snapshot of another batch is refused");
+}

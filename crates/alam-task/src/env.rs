@@ -10,11 +10,11 @@
 use std::sync::Arc;
 
 use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, default_joint_pose};
-use alam_sim::{BatchSim, Outcome, RobotState};
+use alam_sim::{BatchSim, BatchSnapshot, EnvRng, Outcome, RobotState};
 use nalgebra::{Vector2, Vector3};
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::actions::{compose_targets, manipulation_targets, select_locomotion_action};
 use crate::config::TaskConfig;
@@ -73,9 +73,10 @@ impl StepOutput {
 }
 
 /// The motion history every reward term may need.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct History<const A: usize> {
     /// The policy's (masked) action now, one and two steps back.
+    #[serde(with = "alam_sim::array_rows")]
     actions: [[f32; A]; 3],
     prev_qd: [f32; NUM_JOINTS],
     prev_base_vel: (Vector3<f32>, Vector3<f32>),
@@ -139,12 +140,12 @@ pub fn cof_velocity(s: &RobotState, legs: &LegStates) -> Vector3<f32> {
     s.base_orientation.inverse() * v
 }
 
-fn uniform_pm1(rng: &mut StdRng) -> f32 {
+fn uniform_pm1(rng: &mut EnvRng) -> f32 {
     rng.random_range(-1.0..1.0)
 }
 
 /// Writes the proprioceptive blocks (Table 1) through `w`.
-fn write_proprioception(w: &mut ObsWriter, s: &RobotState, q_init: &[f32; NUM_JOINTS], rng: &mut StdRng) {
+fn write_proprioception(w: &mut ObsWriter, s: &RobotState, q_init: &[f32; NUM_JOINTS], rng: &mut EnvRng) {
     let mut u = || uniform_pm1(rng);
     w.put("projected_gravity", s.projected_gravity.as_slice(), &mut u);
     w.put("base_ang_vel", s.base_ang_vel.as_slice(), &mut u);
@@ -198,7 +199,7 @@ fn build(
 }
 
 /// Starts env `i` at a random point of its first episode where the config asks for it.
-fn randomize_episode_clock(sim: &mut BatchSim, i: usize, cfg: &TaskConfig, rng: &mut StdRng) {
+fn randomize_episode_clock(sim: &mut BatchSim, i: usize, cfg: &TaskConfig, rng: &mut EnvRng) {
     if cfg.random_initial_episode_length {
         sim.set_episode_step(i, rng.random_range(0..cfg.sim.episode_steps().max(1)));
     }
@@ -285,9 +286,9 @@ fn score_envs<const A: usize, E: Scored<A>>(
 // ======================= Locomotion =======================
 
 /// One env of the locomotion task.
-#[derive(Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct LocoEnv {
-    rng: StdRng,
+    rng: EnvRng,
     manipulation_leg: Option<usize>,
     legs: LegStates,
     command: [f32; 3],
@@ -297,6 +298,14 @@ struct LocoEnv {
     /// Fixed by [`LocomotionTask::fix_episodes`]: every episode's manipulation leg (None: four
     /// legs) and whether its base command is zero.
     fixed: Option<(Option<usize>, bool)>,
+}
+
+/// Every env's state of a [`LocomotionTask`]: physics, random streams, clocks, commands, the
+/// scripted leg and the reward history (training checkpoints go on from it exactly).
+#[derive(Serialize, Deserialize)]
+pub struct LocomotionSnapshot {
+    sim: BatchSnapshot,
+    envs: Vec<LocoEnv>,
 }
 
 /// The locomotion MDP (§3.2): observations of [`ObsLayout::locomotion`], privileged
@@ -341,7 +350,7 @@ impl LocomotionTask {
         )?;
         let envs = (0..num_envs)
             .map(|i| LocoEnv {
-                rng: StdRng::seed_from_u64(env_seed(seed, i)),
+                rng: EnvRng::seed_from_u64(env_seed(seed, i)),
                 manipulation_leg: None,
                 legs: [true; NUM_LEGS],
                 command: [0.0; 3],
@@ -384,8 +393,8 @@ impl LocomotionTask {
     }
 
     /// The same envs with every episode begun anew under the curriculum at `progress`: envs
-    /// rebuilt mid-stage (training's checkpoints) start where the stage is, not at
-    /// [`Schedule::FULL`] (which would put the four-legs-first phase's envs on three legs).
+    /// rebuilt mid-stage (a resume from a checkpoint without env state) start where the stage
+    /// is, not at [`Schedule::FULL`] (which would put the four-legs-first phase's envs on three legs).
     pub fn restarted_at(mut self, progress: f32) -> Self {
         let schedule = self.set_progress(progress);
         let Self { sim, envs, cfg, kinematics, soft_limits, .. } = &mut self;
@@ -393,6 +402,23 @@ impl LocomotionTask {
             begin_loco_episode(e, sim.state(i), cfg, kinematics, soft_limits, schedule);
         }
         self
+    }
+
+    /// A copy of every env's state (see [`LocomotionSnapshot`]).
+    pub fn snapshot(&self) -> LocomotionSnapshot {
+        LocomotionSnapshot { sim: self.sim.snapshot(), envs: self.envs.clone() }
+    }
+
+    /// Puts every env back in the state of `snapshot`, taken from a task built alike (same
+    /// model, config and number of envs).
+    pub fn restore(&mut self, snapshot: LocomotionSnapshot) -> Result<(), TaskError> {
+        if snapshot.envs.len() != self.envs.len() {
+            let (saved, built) = (snapshot.envs.len(), self.envs.len());
+            return Err(TaskError::Config(format!("cannot restore {saved} saved envs into {built}")));
+        }
+        self.sim.restore(snapshot.sim)?;
+        self.envs = snapshot.envs;
+        Ok(())
     }
 
     /// Fixes env `i`'s episodes, from a new one begun now: the manipulation leg `leg` (None:
@@ -530,7 +556,7 @@ impl Scored<NUM_JOINTS> for LocoEnv {
     }
 }
 
-fn sample_command(rng: &mut StdRng, cfg: &TaskConfig) -> [f32; 3] {
+fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig) -> [f32; 3] {
     let c = &cfg.commands;
     let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
     [u(c.lin_vel_x), u(c.lin_vel_y), u(c.yaw_rate)]
@@ -570,9 +596,9 @@ fn begin_loco_episode(
 // ======================= Manipulation & base command =======================
 
 /// One env of the manipulation task.
-#[derive(Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct ManipEnv {
-    rng: StdRng,
+    rng: EnvRng,
     /// Goal in the world frame (relative to the env's origin).
     goal_world: Vector3<f32>,
     goal_timer: f32,
@@ -587,6 +613,13 @@ struct ManipEnv {
     /// The locomotion policy's last action (masked), for its observation.
     loco_action: [f32; NUM_JOINTS],
     history: History<MANIPULATION_ACTIONS>,
+}
+
+/// Every env's state of a [`ManipulationTask`] (see [`LocomotionSnapshot`]).
+#[derive(Serialize, Deserialize)]
+pub struct ManipulationSnapshot {
+    sim: BatchSnapshot,
+    envs: Vec<ManipEnv>,
 }
 
 /// Number of actions of the manipulation & base-command policy: a_man (3) and a_cmd (3).
@@ -633,7 +666,7 @@ impl ManipulationTask {
         )?;
         let envs = (0..num_envs)
             .map(|i| ManipEnv {
-                rng: StdRng::seed_from_u64(env_seed(seed, i) ^ 0x5555),
+                rng: EnvRng::seed_from_u64(env_seed(seed, i) ^ 0x5555),
                 goal_world: Vector3::zeros(),
                 goal_timer: 0.0,
                 fixed_goal: false,
@@ -666,6 +699,22 @@ impl ManipulationTask {
             begin_manip_episode(&mut task.envs[i], &s, &task.cfg, &task.kinematics);
         }
         Ok(task)
+    }
+
+    /// A copy of every env's state (see [`ManipulationSnapshot`]).
+    pub fn snapshot(&self) -> ManipulationSnapshot {
+        ManipulationSnapshot { sim: self.sim.snapshot(), envs: self.envs.clone() }
+    }
+
+    /// Puts every env back in the state of `snapshot`, taken from a task built alike.
+    pub fn restore(&mut self, snapshot: ManipulationSnapshot) -> Result<(), TaskError> {
+        if snapshot.envs.len() != self.envs.len() {
+            let (saved, built) = (snapshot.envs.len(), self.envs.len());
+            return Err(TaskError::Config(format!("cannot restore {saved} saved envs into {built}")));
+        }
+        self.sim.restore(snapshot.sim)?;
+        self.envs = snapshot.envs;
+        Ok(())
     }
 
     /// Number of envs.

@@ -53,7 +53,7 @@ pub enum LegSelection {
 }
 
 /// Chooses the manipulation leg from the goal; sticky within a hysteresis band.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct LegSelector {
     mode: LegSelection,
     hysteresis: f32,

@@ -14,5 +14,8 @@ pub mod rewards;
 pub mod scripted;
 
 pub use config::TaskConfig;
-pub use env::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, StepOutput, TaskError};
+pub use env::{
+    LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
+    TaskError,
+};
 pub use obs::ObsLayout;

@@ -81,7 +81,7 @@ impl ScriptedLegModel<'_> {
 }
 
 /// One env's scripted leg: moving from `from` to `to` (joint angles) over `duration`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScriptedLeg {
     /// The foot at the episode's start, base frame: goals are drawn about it.
     stance: Vector3<f32>,

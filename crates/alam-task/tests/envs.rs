@@ -276,3 +276,49 @@ fn envs_restarted_mid_stage_begin_under_the_curriculum_there() {
     assert_eq!(four_legs(&early), 32);
     assert_eq!(early.schedule(), cfg.curriculum.at(0.1));
 }
+
+#[test]
+fn restored_snapshots_of_both_tasks_go_on_bit_identically() {
+    // Noise, randomisation, short episodes (resets and new scripted legs after the cut).
+    let mut cfg =
+        TaskConfig { sim: SimConfig { robots_per_world: 3, ..SimConfig::default() }, ..TaskConfig::default() };
+    cfg.sim.episode_seconds = 0.4;
+    let n = 5;
+    let loco_step = |t: &mut LocomotionTask, step: usize| {
+        let a: Vec<f32> = (0..n * 12).map(|k| 0.3 * ((k * 7 + step) as f32).sin()).collect();
+        let reward = t.step(&a).reward.clone();
+        let mut obs = vec![0.0; n * t.layout().size()];
+        let mut privileged = vec![0.0; n * t.privileged_layout().size()];
+        t.observe(&mut obs, &mut privileged);
+        (reward, obs, privileged)
+    };
+    let mut through = LocomotionTask::new(model(), cfg.clone(), n, 11, Some(1)).unwrap();
+    (0..30).for_each(|s| drop(loco_step(&mut through, s)));
+    let bytes = rmp_serde::to_vec(&through.snapshot()).unwrap();
+    let mut resumed = LocomotionTask::new(model(), cfg.clone(), n, 12, Some(2)).unwrap();
+    resumed.restore(rmp_serde::from_slice(&bytes).unwrap()).unwrap();
+    for s in 30..60 {
+        assert_eq!(loco_step(&mut through, s), loco_step(&mut resumed, s), "locomotion step {s}");
+    }
+    let wrong = LocomotionTask::new(model(), cfg.clone(), n + 1, 11, Some(1)).unwrap();
+    assert!(resumed.restore(wrong.snapshot()).is_err(), "a snapshot of another size is refused");
+
+    let manip_step = |t: &mut ManipulationTask, step: usize| {
+        let a: Vec<f32> = (0..n * MANIPULATION_ACTIONS).map(|k| 0.5 * ((k * 3 + step) as f32).cos()).collect();
+        let mut loco_obs = vec![0.0; n * ObsLayout::locomotion().size()];
+        t.command(&a, &mut loco_obs);
+        let a_loc: Vec<f32> = (0..n * 12).map(|k| 0.2 * ((k + step) as f32).sin()).collect();
+        let reward = t.step(&a_loc).reward.clone();
+        let mut obs = vec![0.0; n * t.layout().size()];
+        t.observe(&mut obs);
+        (reward, loco_obs, obs)
+    };
+    let mut through = ManipulationTask::new(model(), cfg.clone(), n, 11, Some(1)).unwrap();
+    (0..30).for_each(|s| drop(manip_step(&mut through, s)));
+    let bytes = rmp_serde::to_vec(&through.snapshot()).unwrap();
+    let mut resumed = ManipulationTask::new(model(), cfg, n, 12, Some(2)).unwrap();
+    resumed.restore(rmp_serde::from_slice(&bytes).unwrap()).unwrap();
+    for s in 30..60 {
+        assert_eq!(manip_step(&mut through, s), manip_step(&mut resumed, s), "manipulation step {s}");
+    }
+}

@@ -49,7 +49,7 @@ pub struct PpoStageConfig {
     pub envs: usize,
     /// PPO iterations.
     pub iterations: u64,
-    /// Write a checkpoint every this many iterations (the envs restart there, so a resumed
+    /// Write a checkpoint every this many iterations (with the envs' whole state: a resumed
     /// run is identical to an uninterrupted one).
     pub save_every: u64,
     /// Normalise observations with running statistics.

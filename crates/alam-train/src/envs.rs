@@ -1,10 +1,26 @@
 //! The two tasks as the learner's [`VecEnv`]s, with the per-iteration statistics the logs
 //! report (reward terms, falls, time-outs).
 
+use alam_ppo::adaptation::ObsHistory;
 use alam_ppo::student::Student;
 use alam_ppo::{Transition, VecEnv};
 use alam_robot::NUM_JOINTS;
-use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, StepOutput};
+use alam_task::{
+    LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
+};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// Envs whose whole state goes into training checkpoints, so that training goes on from one
+/// exactly, without rebuilding (and so re-synchronising) the envs.
+pub trait Resumable {
+    /// What is saved.
+    type Snapshot: Serialize + DeserializeOwned;
+    /// A copy of the envs' state.
+    fn snapshot(&self) -> Self::Snapshot;
+    /// Puts the envs back in a saved state (from envs built alike).
+    fn restore(&mut self, snapshot: Self::Snapshot) -> Result<(), String>;
+}
 
 /// Sums over the steps since the last [`EpisodeStats::take`].
 #[derive(Clone, Debug, Default)]
@@ -24,7 +40,7 @@ pub struct EpisodeStats {
 }
 
 /// One ended episode, for the balance logs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EndedEpisode {
     /// It walked on all four legs.
     pub four_leg: bool,
@@ -99,6 +115,16 @@ impl LocomotionEnv {
     }
 }
 
+impl Resumable for LocomotionEnv {
+    type Snapshot = LocomotionSnapshot;
+    fn snapshot(&self) -> LocomotionSnapshot {
+        self.task.snapshot()
+    }
+    fn restore(&mut self, snapshot: LocomotionSnapshot) -> Result<(), String> {
+        self.task.restore(snapshot).map_err(|e| e.to_string())
+    }
+}
+
 impl VecEnv for LocomotionEnv {
     fn num_envs(&self) -> usize {
         self.task.num_envs()
@@ -127,7 +153,7 @@ impl VecEnv for LocomotionEnv {
 
 /// The most recent ended episodes of one kind (three-leg or four-leg): their fall rate and
 /// mean length over a window, not only over the episodes of one iteration.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpisodeWindow {
     recent: std::collections::VecDeque<EndedEpisode>,
     capacity: usize,
@@ -169,7 +195,7 @@ impl EpisodeWindow {
 }
 
 /// Three-leg and four-leg episode windows (the balance logs of issue 17).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BalanceWindows {
     /// Episodes with a manipulation leg.
     pub three_leg: EpisodeWindow,
@@ -226,6 +252,34 @@ impl ManipulationEnv {
     /// The locomotion policy's last actions (`num_envs × 12`).
     pub fn locomotion_actions(&self) -> &[f32] {
         &self.loco_actions
+    }
+}
+
+/// The manipulation envs' state and the frozen locomotion policy's view of them.
+#[derive(Serialize, Deserialize)]
+pub struct ManipulationEnvSnapshot {
+    task: ManipulationSnapshot,
+    history: ObsHistory,
+    fresh: Vec<bool>,
+}
+
+impl Resumable for ManipulationEnv {
+    type Snapshot = ManipulationEnvSnapshot;
+    fn snapshot(&self) -> ManipulationEnvSnapshot {
+        ManipulationEnvSnapshot {
+            task: self.task.snapshot(),
+            history: self.student.history().clone(),
+            fresh: self.fresh.clone(),
+        }
+    }
+    fn restore(&mut self, s: ManipulationEnvSnapshot) -> Result<(), String> {
+        if s.fresh.len() != self.fresh.len() {
+            return Err(format!("{} envs saved, {} built", s.fresh.len(), self.fresh.len()));
+        }
+        self.task.restore(s.task).map_err(|e| e.to_string())?;
+        self.student.restore_history(s.history)?;
+        self.fresh = s.fresh;
+        Ok(())
     }
 }
 

@@ -1,10 +1,11 @@
 //! The three training stages in sequence, each resumable from its checkpoints.
 //!
-//! Resume is exact: at every periodic checkpoint the envs are rebuilt from a seed derived
-//! from (config seed, stage, iteration), so a run resumed from a checkpoint continues exactly
-//! as the uninterrupted run does (the learner's normaliser, optimiser, learning rate and
-//! random stream are in the checkpoint). A checkpoint written on Ctrl-C between periodic ones
-//! restores the learner exactly; its envs restart there.
+//! Resume is exact: a checkpoint holds the learner (weights, optimiser, normalisers, learning
+//! rate, random stream) and the envs' whole state (physics, random streams, clocks, scripted
+//! legs, commands, histories; `envs.msgpack`), so a run resumed from one, periodic or written
+//! on Ctrl-C, continues exactly as the uninterrupted run does. The envs are never rebuilt
+//! mid-stage: their episodes stay spread over the episode length (a rebuild would restart
+//! them all at once). A checkpoint without env state (older runs) restarts the envs.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -12,19 +13,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use alam_log::McapLog;
-use alam_ppo::adaptation::AdaptationTrainer;
+use alam_ppo::adaptation::{AdaptationTrainer, ObsHistory};
 use alam_ppo::student::Student;
-use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
+use alam_ppo::{CheckpointError, RolloutState, Runner, Transition, VecEnv};
 use alam_robot::RobotModel;
 use alam_task::curriculum::Schedule;
 use alam_task::{LocomotionTask, ManipulationTask, TaskError};
 use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::config::{PpoStageConfig, TrainConfig};
-use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv};
+use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv, Resumable};
 use crate::metrics;
-use crate::run::RunDir;
+use crate::run::{RunDir, read_env_state, write_env_state};
 
 /// A training stage.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -346,13 +348,30 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     ppo_stage(ctx, Stage::Manipulation, s, make, &names, scene)
 }
 
-/// A PPO stage: iterate, log, checkpoint (rebuilding the envs there), stop on request.
+/// What a PPO stage's checkpoint holds besides the learner.
+#[derive(Serialize, Deserialize)]
+struct PpoEnvState<S> {
+    envs: S,
+    rollout: RolloutState,
+    windows: BalanceWindows,
+}
+
+/// What an adaptation checkpoint holds besides φ and its optimiser.
+#[derive(Serialize, Deserialize)]
+struct AdaptationEnvState<S> {
+    envs: S,
+    history: ObsHistory,
+    fresh: Vec<bool>,
+}
+
+/// A PPO stage: iterate, log, checkpoint (with the envs' state), stop on request.
 /// Returns the iteration it stopped at, if stopped early.
-fn ppo_stage<E: VecEnv + Stats>(
+fn ppo_stage<E: VecEnv + Stats + Resumable>(
     ctx: &mut Context,
     stage: Stage,
     s: &PpoStageConfig,
     // Builds the envs for a seed, their first episodes under the curriculum at a progress.
+    // Called once; again only to resume from a checkpoint without env state.
     make_env: impl Fn(u64, f32) -> Result<E, TrainError>,
     term_names: &[&str],
     scene: impl Fn(&Context, &Runner) -> Result<(), TrainError>,
@@ -369,12 +388,23 @@ fn ppo_stage<E: VecEnv + Stats>(
     );
     let total = s.iterations;
     let progress = |it: u64| it as f32 / total as f32;
+    let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     if let Some((it, path)) = run.latest_checkpoint(stage) {
         runner.load(&path)?;
-        // The envs restart here, as they did in the run that wrote the checkpoint.
-        env = make_env(stage_seed(seed, stage, it), progress(it))?;
-        runner.reset_episodes();
-        ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
+        let invalid = |why: String| CheckpointError::Invalid { path: path.clone(), why };
+        match read_env_state::<PpoEnvState<E::Snapshot>>(&path)? {
+            Some(saved) => {
+                env.restore(saved.envs).map_err(invalid)?;
+                runner.restore_rollout_state(saved.rollout).map_err(invalid)?;
+                windows = saved.windows;
+                ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
+            }
+            None => {
+                env = make_env(stage_seed(seed, stage, it), progress(it))?;
+                runner.reset_episodes();
+                ctx.say(&format!("{}: resumed from {} (no env state: the envs restart)", stage.name(), path.display()));
+            }
+        }
     }
     let (topic, schema) = (format!("/train/{}", stage.name()), metrics::ppo_schema(stage.name(), term_names));
     let start = runner.iteration;
@@ -382,7 +412,6 @@ fn ppo_stage<E: VecEnv + Stats>(
     ctx.progress.stage_begin(stage, start, total);
     let started = Instant::now();
     let policy_dt = ctx.cfg.task.policy_dt() as f64;
-    let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     while runner.iteration < total {
         let schedule = env.set_progress(progress(runner.iteration));
         let st = runner.iterate(&mut env);
@@ -415,12 +444,13 @@ fn ppo_stage<E: VecEnv + Stats>(
         }
         let stopping = ctx.opts.stop.load(Ordering::SeqCst);
         if it < total && (it.is_multiple_of(s.save_every) || stopping) {
-            runner.save(&run.checkpoint(stage, it))?;
+            let dir = run.checkpoint(stage, it);
+            let saved = PpoEnvState { envs: env.snapshot(), rollout: runner.rollout_state(), windows: windows.clone() };
+            runner.save_with(&dir, |partial| write_env_state(partial, &saved))?;
+            run.keep_env_state_only_in(stage, &dir);
             if stopping {
                 return Ok(Some(it));
             }
-            env = make_env(stage_seed(seed, stage, it), progress(it))?;
-            runner.reset_episodes();
         }
     }
     runner.save(&run.final_checkpoint(stage))?;
@@ -451,8 +481,18 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let mut env = make(stage_seed(cfg.seed, stage, 0))?;
     if let Some((it, path)) = run.latest_checkpoint(stage) {
         trainer.load(&path)?;
-        env = make(stage_seed(cfg.seed, stage, it))?;
-        ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
+        let invalid = |why: String| CheckpointError::Invalid { path: path.clone(), why };
+        match read_env_state::<AdaptationEnvState<<LocomotionEnv as Resumable>::Snapshot>>(&path)? {
+            Some(saved) => {
+                env.restore(saved.envs).map_err(invalid)?;
+                trainer.restore_histories(saved.history, saved.fresh).map_err(invalid)?;
+                ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
+            }
+            None => {
+                env = make(stage_seed(cfg.seed, stage, it))?;
+                ctx.say(&format!("{}: resumed from {} (no env state: the envs restart)", stage.name(), path.display()));
+            }
+        }
     }
     let (topic, schema) = ("/train/adaptation", metrics::adaptation_schema());
     let total = a.iterations;
@@ -480,12 +520,14 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         ctx.log.flush()?;
         let stopping = ctx.opts.stop.load(Ordering::SeqCst);
         if it < total && (it.is_multiple_of(a.save_every) || stopping) {
-            trainer.save(&run.checkpoint(stage, it))?;
+            let dir = run.checkpoint(stage, it);
+            let (history, fresh) = trainer.histories();
+            let saved = AdaptationEnvState { envs: env.snapshot(), history, fresh };
+            trainer.save_with(&dir, |partial| write_env_state(partial, &saved))?;
+            run.keep_env_state_only_in(stage, &dir);
             if stopping {
                 return Ok(Some(it));
             }
-            env = make(stage_seed(cfg.seed, stage, it))?;
-            trainer.clear_history();
         }
     }
     trainer.save(&run.final_checkpoint(stage))?;

@@ -3,14 +3,50 @@
 //! ```text
 //! RUN/config.toml              the resolved config
 //! RUN/train.mcap               metrics, text log, scenes (train.2.mcap… after a resume)
-//! RUN/<stage>/iter_000100/     periodic checkpoints (locomotion, adaptation, manipulation)
+//! RUN/<stage>/iter_000100/     periodic checkpoints (locomotion, adaptation, manipulation);
+//!                              the newest also holds envs.msgpack, the envs' whole state
 //! RUN/<stage>/final/           the stage's result
 //! ```
 
 use std::path::{Path, PathBuf};
 
+use alam_ppo::CheckpointError;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
 use crate::config::{ConfigError, TrainConfig};
 use crate::pipeline::Stage;
+
+/// The file of a checkpoint that holds the envs' state (MessagePack).
+pub const ENV_STATE: &str = "envs.msgpack";
+
+/// The tag an env-state file starts with: files of another layout are refused, not misread.
+const ENV_STATE_FORMAT: &str = "alam-envs-1";
+
+/// Writes `state` into checkpoint folder `dir` as its [`ENV_STATE`].
+pub fn write_env_state(dir: &Path, state: &impl Serialize) -> Result<(), CheckpointError> {
+    let path = dir.join(ENV_STATE);
+    let bytes = rmp_serde::to_vec(&(ENV_STATE_FORMAT, state))
+        .map_err(|e| CheckpointError::Invalid { path: path.clone(), why: format!("cannot encode the envs: {e}") })?;
+    std::fs::write(&path, bytes).map_err(|source| CheckpointError::Io { path, source })
+}
+
+/// Reads checkpoint folder `dir`'s [`ENV_STATE`]; None where it has none.
+pub fn read_env_state<T: DeserializeOwned>(dir: &Path) -> Result<Option<T>, CheckpointError> {
+    let path = dir.join(ENV_STATE);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(CheckpointError::Io { path, source }),
+    };
+    let invalid = |why: String| CheckpointError::Invalid { path: path.clone(), why };
+    let (format, state): (String, T) =
+        rmp_serde::from_slice(&bytes).map_err(|e| invalid(format!("not the envs' state of this build: {e}")))?;
+    if format != ENV_STATE_FORMAT {
+        return Err(invalid(format!("format `{format}`, expected `{ENV_STATE_FORMAT}`")));
+    }
+    Ok(Some(state))
+}
 
 /// A run folder.
 #[derive(Clone, Debug)]
@@ -71,6 +107,17 @@ impl RunDir {
                 e.path().is_dir().then(|| (it, e.path()))
             })
             .max_by_key(|(it, _)| *it)
+    }
+
+    /// Removes the env state of every checkpoint of `stage` but `keep` (a resume reads only
+    /// the newest; each is megabytes).
+    pub fn keep_env_state_only_in(&self, stage: Stage, keep: &Path) {
+        let Ok(entries) = std::fs::read_dir(self.stage_dir(stage)) else { return };
+        for e in entries.filter_map(|e| e.ok()) {
+            if e.path() != keep && e.file_name().to_string_lossy().starts_with("iter_") {
+                let _ = std::fs::remove_file(e.path().join(ENV_STATE));
+            }
+        }
     }
 
     /// The `k`-th log of the run (from 1): `train.mcap`, `train.2.mcap`, … .

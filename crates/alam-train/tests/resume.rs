@@ -1,5 +1,6 @@
-//! A run stopped at a checkpoint and resumed ends bit-identical to an uninterrupted run, and
-//! a run's result does not depend on its thread count.
+//! A run stopped at checkpoints and resumed ends bit-identical to an uninterrupted run that
+//! never checkpoints (so checkpoints neither rebuild nor disturb the envs), and a run's result
+//! does not depend on its thread count.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -9,6 +10,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use alam_ppo::Runner;
 use alam_task::ObsLayout;
+use alam_train::run::ENV_STATE;
 use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome, train};
 
 /// Raises the stop flag after `at` iterations of `stage`, as Ctrl-C does.
@@ -68,27 +70,42 @@ fn outputs(run: &RunDir, stage: Stage) -> Vec<f32> {
 }
 
 #[test]
-fn resume_from_a_checkpoint_equals_the_uninterrupted_run() {
+fn resume_from_a_checkpoint_equals_the_uninterrupted_run_that_never_checkpoints() {
     let cfg = smoke();
     let model = Arc::new(alam_robot::RobotModel::go1());
 
+    // No periodic checkpoint at all: checkpoints must neither rebuild nor disturb the envs.
+    let mut uninterrupted = cfg.clone();
+    uninterrupted.locomotion.save_every = 1000;
+    uninterrupted.adaptation.save_every = 1000;
+    uninterrupted.manipulation.save_every = 1000;
     let straight = run_dir("straight");
-    straight.prepare_fresh(&cfg, false).unwrap();
+    straight.prepare_fresh(&uninterrupted, false).unwrap();
     let flag = Arc::new(AtomicBool::new(false));
     let mut never = StopAt { stage: Stage::Locomotion, at: u64::MAX, flag: flag.clone() };
-    assert_eq!(train(model.clone(), &cfg, &options(&straight, flag), &mut never).unwrap(), TrainOutcome::Finished);
+    assert_eq!(
+        train(model.clone(), &uninterrupted, &options(&straight, flag), &mut never).unwrap(),
+        TrainOutcome::Finished
+    );
+    assert!(straight.latest_checkpoint(Stage::Locomotion).is_none());
 
-    // Stop at locomotion's periodic checkpoint (iteration 3 of 6), then at adaptation's (2 of 4).
+    // Stopped in every stage: at locomotion's periodic checkpoint (iteration 3 of 6), at
+    // iteration 4 (between checkpoints, as on Ctrl-C), at adaptation's 2 of 4, manipulation's 3 of 4.
     let resumed = run_dir("resumed");
     resumed.prepare_fresh(&cfg, false).unwrap();
-    for (stage, at) in [(Stage::Locomotion, 3), (Stage::Adaptation, 2)] {
+    let stops = [(Stage::Locomotion, 3), (Stage::Locomotion, 4), (Stage::Adaptation, 2), (Stage::Manipulation, 3)];
+    for (stage, at) in stops {
         let flag = Arc::new(AtomicBool::new(false));
         let mut stop = StopAt { stage, at, flag: flag.clone() };
         let outcome = train(model.clone(), &cfg, &options(&resumed, flag), &mut stop).unwrap();
         assert_eq!(outcome, TrainOutcome::Interrupted { stage, iteration: at });
-        assert!(resumed.checkpoint(stage, at).is_dir());
+        assert!(resumed.checkpoint(stage, at).join(ENV_STATE).is_file(), "{stage:?} {at}: the envs are saved");
         assert!(!resumed.stage_finished(stage));
     }
+    assert!(
+        !resumed.checkpoint(Stage::Locomotion, 3).join(ENV_STATE).exists(),
+        "only the newest checkpoint keeps the envs' state"
+    );
     let flag = Arc::new(AtomicBool::new(false));
     let mut never = StopAt { stage: Stage::Locomotion, at: u64::MAX, flag: flag.clone() };
     assert_eq!(train(model, &cfg, &options(&resumed, flag), &mut never).unwrap(), TrainOutcome::Finished);
@@ -98,7 +115,7 @@ fn resume_from_a_checkpoint_equals_the_uninterrupted_run() {
         assert_eq!(text(&straight, stage, "state.json"), text(&resumed, stage, "state.json"), "{stage:?} state");
     }
     // Each invocation wrote its own log part.
-    assert!(resumed.path.join("train.mcap").is_file() && resumed.path.join("train.3.mcap").is_file());
+    assert!(resumed.path.join("train.mcap").is_file() && resumed.path.join("train.5.mcap").is_file());
 }
 
 #[test]
