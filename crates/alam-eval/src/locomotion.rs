@@ -68,6 +68,48 @@ pub struct LocomotionResult {
     pub three_leg: LegSetResult,
     /// Episodes on four legs.
     pub four_leg: LegSetResult,
+    /// Every episode, in trial order (written as `locomotion_episodes.csv`).
+    #[serde(skip)]
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// One episode: its setting and the last state before it ended (the one a fall came from).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EpisodeRecord {
+    /// The manipulation leg (None: four legs).
+    pub leg: Option<usize>,
+    /// The base command was zero throughout.
+    pub zero_command: bool,
+    /// It ended in a fall.
+    pub fell: bool,
+    /// Time to the fall or the episode's end, s.
+    pub seconds: f32,
+    /// The base command in force at the end (v_x, v_y, θ̇_yaw).
+    pub command: [f32; 3],
+    /// The last state before the end: roll and pitch (rad), base height (m).
+    pub roll_pitch_height: [f32; 3],
+    /// The manipulation leg's foot in the base frame then, m (four legs: zero).
+    pub manipulation_foot: [f32; 3],
+    /// Share of the episode's steps with the manipulation leg's foot on the ground.
+    pub manipulation_foot_contact: f32,
+}
+
+impl EpisodeRecord {
+    /// The CSV header of [`EpisodeRecord::csv_row`].
+    pub const CSV_HEADER: &str =
+        "leg,zero_command,fell,seconds,cmd_vx,cmd_vy,cmd_yaw,roll,pitch,base_z,foot_x,foot_y,foot_z,foot_contact";
+
+    /// One CSV row.
+    pub fn csv_row(&self) -> String {
+        let leg = self.leg.map_or("none", |l| LEG_NAMES[l]);
+        let [vx, vy, yaw] = self.command;
+        let [roll, pitch, z] = self.roll_pitch_height;
+        let [fx, fy, fz] = self.manipulation_foot;
+        format!(
+            "{leg},{},{},{:.2},{vx:.3},{vy:.3},{yaw:.3},{roll:.3},{pitch:.3},{z:.3},{fx:.3},{fy:.3},{fz:.3},{:.3}",
+            self.zero_command as u8, self.fell as u8, self.seconds, self.manipulation_foot_contact
+        )
+    }
 }
 
 /// One episode's sums.
@@ -82,6 +124,10 @@ struct Episode {
     yaw_error: f64,
     com_start: Vector2<f32>,
     com_drift: f64,
+    /// The last state before the end (see [`EpisodeRecord`]).
+    last: EpisodeRecord,
+    /// Steps with the manipulation leg's foot on the ground.
+    manipulation_foot_contacts: usize,
 }
 
 fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -> LegSetResult {
@@ -157,13 +203,19 @@ pub fn run(
                     continue;
                 }
                 let e = &mut batch_eps[i];
-                if transition.done[i] && !transition.timeout[i] {
-                    e.fell = true;
+                if transition.done[i] {
+                    // The env has been reset: its state is the next episode's.
+                    e.fell = !transition.timeout[i];
                     e.steps = step + 1;
                     running[i] = false;
                     continue;
                 }
                 let s = env.task.sim().state(i);
+                let (roll, pitch) = s.roll_pitch();
+                e.last.command = commands[i];
+                e.last.roll_pitch_height = [roll, pitch, s.base_position.z];
+                e.last.manipulation_foot = e.leg.map_or([0.0; 3], |l| s.foot_pos_base[l].into());
+                e.manipulation_foot_contacts += e.leg.is_some_and(|l| s.foot_contact[l]) as usize;
                 e.steps = step + 1;
                 e.com_drift += (s.com_world.xy() - e.com_start).norm() as f64;
                 if step >= settle {
@@ -171,9 +223,6 @@ pub fn run(
                     e.lin_error += (Vector2::new(c[0], c[1]) - s.base_lin_vel.xy()).norm() as f64;
                     e.yaw_error += (c[2] - s.base_ang_vel.z).abs() as f64;
                     e.tracked_steps += 1;
-                }
-                if transition.done[i] {
-                    running[i] = false; // the time-out: survived
                 }
             }
             fresh.copy_from_slice(&transition.done);
@@ -190,5 +239,16 @@ pub fn run(
         .collect();
     three_leg.by_leg = Some(by_leg);
     let four_leg = summarize(episodes.iter().filter(|e| e.leg.is_none()), dt);
-    Ok(LocomotionResult { actor: actor_name, three_leg, four_leg })
+    let episodes = episodes
+        .into_iter()
+        .map(|e| EpisodeRecord {
+            leg: e.leg,
+            zero_command: e.zero_command,
+            fell: e.fell,
+            seconds: e.steps as f32 * dt,
+            manipulation_foot_contact: e.manipulation_foot_contacts as f32 / e.steps.max(1) as f32,
+            ..e.last
+        })
+        .collect();
+    Ok(LocomotionResult { actor: actor_name, three_leg, four_leg, episodes })
 }

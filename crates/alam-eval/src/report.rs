@@ -20,7 +20,8 @@ fn write(path: PathBuf, bytes: &[u8]) -> Result<PathBuf, EvalError> {
     Ok(path)
 }
 
-/// Writes `eval.toml`, `results.json`, `results.md` and the figures into `out`; returns the files.
+/// Writes `eval.toml`, `results.json`, `results.md`, the figures and (locomotion) every
+/// episode's `locomotion_episodes.csv` into `out`; returns the files.
 pub fn write_report(results: &Results, out: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let json = serde_json::to_vec_pretty(results).expect("results serialise");
     let mut files = vec![
@@ -28,6 +29,14 @@ pub fn write_report(results: &Results, out: &Path) -> Result<Vec<PathBuf>, EvalE
         write(out.join(RESULTS_FILE), &json)?,
         write(out.join("results.md"), markdown(results).as_bytes())?,
     ];
+    if let Some(l) = &results.locomotion {
+        let mut csv = format!("{}\n", crate::locomotion::EpisodeRecord::CSV_HEADER);
+        for e in &l.episodes {
+            csv.push_str(&e.csv_row());
+            csv.push('\n');
+        }
+        files.push(write(out.join("locomotion_episodes.csv"), csv.as_bytes())?);
+    }
     files.extend(crate::figures::write_all(results, out)?);
     Ok(files)
 }

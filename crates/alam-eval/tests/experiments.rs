@@ -136,6 +136,8 @@ fn an_eval_writes_results_figures_and_trajectories_that_read_back() {
     let loco = back.locomotion.as_ref().unwrap();
     assert_eq!((loco.three_leg.episodes, loco.four_leg.episodes), (8, 4));
     assert_eq!(loco.three_leg.by_leg.as_ref().unwrap().len(), 4);
+    let episodes = std::fs::read_to_string(out.join("locomotion_episodes.csv")).unwrap();
+    assert_eq!(episodes.lines().count(), 1 + 12, "a header and one row per episode");
     assert_eq!(back.tracking.as_ref().unwrap().trials.len(), cfg.tracking.goals);
     assert_eq!(back.radial.as_ref().unwrap().trials.len(), 60 * cfg.radial.trials);
     assert_eq!(back.far.as_ref().unwrap().rows.len(), 20);
@@ -209,9 +211,22 @@ fn the_locomotion_eval_of_known_policies() {
     assert!(still.four_leg.com_drift_m.unwrap() < 0.1, "{still:?}");
     let by_leg = still.three_leg.by_leg.as_ref().unwrap();
     assert!(by_leg.values().all(|l| l.episodes == 2), "{by_leg:?}");
+    // Every episode is recorded in trial order: four-leg ones hold no manipulation foot; a
+    // three-leg one had its manipulation foot on the ground while the leg held its stance.
+    assert_eq!(still.episodes.len(), 12);
+    for (k, e) in still.episodes.iter().enumerate() {
+        assert_eq!(e.leg, (k < 8).then_some(k % 4), "{e:?}");
+        assert_eq!(e.fell, e.seconds < 2.99, "{e:?}");
+        match e.leg {
+            None => assert_eq!((e.manipulation_foot, e.manipulation_foot_contact), ([0.0; 3], 0.0), "{e:?}"),
+            Some(_) => assert!(e.manipulation_foot_contact > 0.0, "{e:?}"),
+        }
+        assert_eq!(e.csv_row().split(',').count(), locomotion::EpisodeRecord::CSV_HEADER.split(',').count());
+    }
     // Folding every leg: every episode falls, on three legs and on four.
     let fall = locomotion::run(&s, &CollapsePolicy, &cfg, 64).unwrap();
     assert_eq!(fall.three_leg.fall_rate, 1.0, "{fall:?}");
     assert_eq!(fall.four_leg.fall_rate, 1.0, "{fall:?}");
     assert!(fall.four_leg.mean_survival_s < 3.0);
+    assert!(fall.episodes.iter().all(|e| e.fell && e.seconds < 3.0), "{:?}", fall.episodes);
 }

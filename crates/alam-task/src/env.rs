@@ -49,8 +49,8 @@ pub struct StepOutput {
     pub fell: Vec<bool>,
     /// Weighted value of each term, env-major (`num_envs × num_terms`).
     pub terms: Vec<f32>,
-    /// The step's episode walked on all four legs (ℓ all ones).
-    pub four_leg: Vec<bool>,
+    /// The step's episode's manipulation leg (None: it walked on all four legs, ℓ all ones).
+    pub manipulation_leg: Vec<Option<usize>>,
     /// Policy steps of the step's episode so far (its length where it ended).
     pub episode_steps: Vec<u32>,
     /// The plain sum of the weighted terms was negative (what a clip at zero removes).
@@ -65,7 +65,7 @@ impl StepOutput {
             timeout: vec![false; n],
             fell: vec![false; n],
             terms: vec![0.0; n * terms],
-            four_leg: vec![false; n],
+            manipulation_leg: vec![None; n],
             episode_steps: vec![0; n],
             negative_sum: vec![false; n],
         }
@@ -220,6 +220,10 @@ trait Scored<const A: usize>: Send {
     ) -> (&mut History<A>, [f32; 3], LegStates, Option<GoalInput>);
     /// Task bookkeeping after a scored step (command and goal timers, leg selection).
     fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32);
+    /// The scripted manipulation leg has left its stance (stage 1; see [`RewardInput`]).
+    fn manipulation_foot_lifted(&self) -> bool {
+        false
+    }
 }
 
 /// Scores every env on its pre-reset state and fills `out` (rewards, terms, done flags).
@@ -234,15 +238,15 @@ fn score_envs<const A: usize, E: Scored<A>>(
 ) {
     let dt = cfg.policy_dt();
     let n_terms = rewards.len();
-    let StepOutput { reward, done, timeout, fell, terms, four_leg, episode_steps, negative_sum } = out;
+    let StepOutput { reward, done, timeout, fell, terms, manipulation_leg, episode_steps, negative_sum } = out;
     sim.install(|| {
         envs.par_iter_mut()
             .zip(reward.par_iter_mut())
             .zip(terms.par_chunks_mut(n_terms))
             .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
-            .zip(four_leg.par_iter_mut().zip(episode_steps.par_iter_mut()).zip(negative_sum.par_iter_mut()))
+            .zip(manipulation_leg.par_iter_mut().zip(episode_steps.par_iter_mut()).zip(negative_sum.par_iter_mut()))
             .enumerate()
-            .for_each(|(i, ((((e, r), term_out), ((d, to), f)), ((four, len), neg)))| {
+            .for_each(|(i, ((((e, r), term_out), ((d, to), f)), ((manip, len), neg)))| {
                 let s = sim.state(i);
                 let outcome = sim.env(i).outcome;
                 *d = outcome.is_done();
@@ -256,8 +260,9 @@ fn score_envs<const A: usize, E: Scored<A>>(
                     term_out.fill(0.0);
                     return;
                 }
+                let manipulation_foot_lifted = e.manipulation_foot_lifted();
                 let (history, command, legs, goal) = e.parts(s, kin);
-                *four = legs.iter().all(|&l| l);
+                *manip = legs.iter().position(|&l| !l);
                 let first_contact = history.touchdowns(s, dt);
                 let input = RewardInput {
                     state: s,
@@ -271,6 +276,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
                     prev_vhip_angle: history.prev_vhip,
                     feet_air_time: history.feet_air_time,
                     first_contact,
+                    manipulation_foot_lifted,
                     dt,
                     k: &cfg.reward_constants,
                 };
@@ -545,6 +551,10 @@ impl Scored<NUM_JOINTS> for LocoEnv {
         _: &[LegKinematics; NUM_LEGS],
     ) -> (&mut History<NUM_JOINTS>, [f32; 3], LegStates, Option<GoalInput>) {
         (&mut self.history, self.command, self.legs, None)
+    }
+
+    fn manipulation_foot_lifted(&self) -> bool {
+        self.scripted.as_ref().is_some_and(ScriptedLeg::lifted)
     }
 
     fn after_step(&mut self, _: &RobotState, cfg: &TaskConfig, _: &[LegKinematics; NUM_LEGS], dt: f32) {

@@ -121,6 +121,9 @@ pub struct RewardInput<'a> {
     pub feet_air_time: [f32; NUM_LEGS],
     /// Feet that touched down this step.
     pub first_contact: [bool; NUM_LEGS],
+    /// Stage 1: the scripted manipulation leg has left its stance, so its foot belongs in the
+    /// air (false while it holds the stance, on four legs, and in the manipulation task).
+    pub manipulation_foot_lifted: bool,
     /// Policy step, s.
     pub dt: f32,
     /// The σ's and thresholds.
@@ -278,6 +281,14 @@ pub fn feet_slip(r: &RewardInput) -> f32 {
 /// Collision: number of trunk, thigh and calf contacts with the ground.
 pub fn collision(r: &RewardInput) -> f32 {
     r.state.body_contact.count() as f32
+}
+
+/// The lifted manipulation foot on the ground (1 or 0): the locomotion legs let the trunk sink
+/// or tilt onto the leg that should be free (ours, not in Table 2; in stage 1 most falls come
+/// after it: `experiments/stage1/manipulation-foot-contact`).
+pub fn manipulation_foot_contact(r: &RewardInput) -> f32 {
+    let touching = (0..NUM_LEGS).any(|l| !r.legs[l] && r.state.foot_contact[l]);
+    if r.manipulation_foot_lifted && touching { 1.0 } else { 0.0 }
 }
 
 /// Number of joints beyond their soft limits (Table 3: every joint).
@@ -453,6 +464,8 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("joint_limits", -1.0, locomotion_joint_limits),
     // Not in Table 2 (weight 0: the paper's set); legged_gym's stepping reward, on request.
     t("feet_air_time", 0.0, naive_feet_air_time),
+    // Not in Table 2 (weight 0: the paper's set); configs/default.toml sets it.
+    t("manipulation_foot_contact", 0.0, manipulation_foot_contact),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).

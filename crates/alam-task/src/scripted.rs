@@ -89,6 +89,8 @@ pub struct ScriptedLeg {
     to: [f32; 3],
     elapsed: f32,
     duration: f32,
+    /// The stance hold is over: the leg has gone to its first goal.
+    lifted: bool,
 }
 
 impl ScriptedLeg {
@@ -102,7 +104,12 @@ impl ScriptedLeg {
         rng: &mut impl Rng,
     ) -> Self {
         let q: [f32; 3] = std::array::from_fn(|k| q[k].clamp(leg.limits[k][0], leg.limits[k][1]));
-        Self { stance: foot, from: q, to: q, elapsed: 0.0, duration: uniform(rng, cfg.hold_seconds) }
+        Self { stance: foot, from: q, to: q, elapsed: 0.0, duration: uniform(rng, cfg.hold_seconds), lifted: false }
+    }
+
+    /// Whether the stance hold is over (the foot has left for its first goal).
+    pub fn lifted(&self) -> bool {
+        self.lifted
     }
 
     /// Advances by `dt` and returns the leg's joint targets. `reach_scale` in [0, 1] (the
@@ -123,6 +130,7 @@ impl ScriptedLeg {
             self.to = leg.joint_goal(self.stance + (goal - self.stance) * reach_scale.clamp(0.0, 1.0));
             self.elapsed = 0.0;
             self.duration = uniform(rng, cfg.move_seconds);
+            self.lifted = true;
         }
         let s = (self.elapsed / self.duration.max(1e-6)).clamp(0.0, 1.0);
         let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s); // minimum jerk

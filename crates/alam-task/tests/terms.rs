@@ -149,6 +149,7 @@ fn input<'a>(s: &'a RobotState, legs: [bool; 4], k: &'a RewardConstants) -> Rewa
         prev_vhip_angle: [0.0; 2],
         feet_air_time: [0.0; 4],
         first_contact: [false; 4],
+        manipulation_foot_lifted: false,
         dt: 0.02,
         k,
     }
@@ -418,4 +419,20 @@ fn the_squared_tracking_kernel_is_legged_gyms_and_air_time_counts_locomotion_fee
     // Table 2's set carries the term at weight 0 (the paper's reading).
     let term = rewards::locomotion_terms(Balance::Cof).into_iter().find(|t| t.name == "feet_air_time").unwrap();
     assert_eq!(term.weight, 0.0);
+}
+
+#[test]
+fn the_manipulation_foot_counts_on_the_ground_only_once_lifted() {
+    let s = known_state(); // feet FR, FL and RL on the ground, RR in the air
+    let k = RewardConstants::default();
+    let at = |leg: usize, lifted: bool| {
+        rewards::manipulation_foot_contact(&RewardInput {
+            manipulation_foot_lifted: lifted,
+            ..input(&s, leg_states(Some(leg)), &k)
+        })
+    };
+    assert_eq!(at(0, true), 1.0, "FR lifted, yet on the ground");
+    assert_eq!(at(0, false), 0.0, "FR still holds its stance");
+    assert_eq!(at(2, true), 0.0, "RR is in the air");
+    assert_eq!(rewards::manipulation_foot_contact(&input(&s, leg_states(None), &k)), 0.0, "four legs");
 }

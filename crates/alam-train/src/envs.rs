@@ -4,7 +4,7 @@
 use alam_ppo::adaptation::ObsHistory;
 use alam_ppo::student::Student;
 use alam_ppo::{Transition, VecEnv};
-use alam_robot::NUM_JOINTS;
+use alam_robot::{NUM_JOINTS, NUM_LEGS};
 use alam_task::{
     LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
 };
@@ -42,12 +42,19 @@ pub struct EpisodeStats {
 /// One ended episode, for the balance logs.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EndedEpisode {
-    /// It walked on all four legs.
-    pub four_leg: bool,
+    /// Its manipulation leg (None: it walked on all four legs).
+    pub leg: Option<usize>,
     /// It ended in a fall.
     pub fell: bool,
     /// Its length, policy steps.
     pub steps: u32,
+}
+
+impl EndedEpisode {
+    /// It walked on all four legs.
+    pub fn four_leg(&self) -> bool {
+        self.leg.is_none()
+    }
 }
 
 impl EpisodeStats {
@@ -66,7 +73,8 @@ impl EpisodeStats {
         self.timeouts += out.timeout.iter().filter(|&&t| t).count() as u64;
         self.negative_sum_steps += out.negative_sum.iter().filter(|&&c| c).count() as u64;
         for i in (0..n).filter(|&i| out.done[i]) {
-            self.ended.push(EndedEpisode { four_leg: out.four_leg[i], fell: out.fell[i], steps: out.episode_steps[i] });
+            let leg = out.manipulation_leg[i];
+            self.ended.push(EndedEpisode { leg, fell: out.fell[i], steps: out.episode_steps[i] });
         }
     }
 
@@ -194,25 +202,35 @@ impl EpisodeWindow {
     }
 }
 
-/// Three-leg and four-leg episode windows (the balance logs of issue 17).
+/// Three-leg and four-leg episode windows (the balance logs of issue 17), and the three-leg
+/// episodes by manipulation leg (FR, FL, RR, RL).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BalanceWindows {
     /// Episodes with a manipulation leg.
     pub three_leg: EpisodeWindow,
     /// Episodes on four legs.
     pub four_leg: EpisodeWindow,
+    /// Episodes with each manipulation leg.
+    pub by_leg: [EpisodeWindow; NUM_LEGS],
 }
 
 impl BalanceWindows {
     /// Windows of `capacity` episodes each.
     pub fn new(capacity: usize) -> Self {
-        Self { three_leg: EpisodeWindow::new(capacity), four_leg: EpisodeWindow::new(capacity) }
+        let w = || EpisodeWindow::new(capacity);
+        Self { three_leg: w(), four_leg: w(), by_leg: std::array::from_fn(|_| w()) }
     }
 
     /// Adds an iteration's ended episodes.
     pub fn add(&mut self, ended: &[EndedEpisode]) {
         for &e in ended {
-            if e.four_leg { &mut self.four_leg } else { &mut self.three_leg }.push(e);
+            match e.leg {
+                Some(l) => {
+                    self.three_leg.push(e);
+                    self.by_leg[l].push(e);
+                }
+                None => self.four_leg.push(e),
+            }
         }
     }
 }

@@ -2,6 +2,7 @@
 //! jsonschemas, so Foxglove's plot panel can graph any field over `iteration`.
 
 use alam_ppo::IterationStats;
+use alam_robot::LEG_NAMES;
 use alam_task::curriculum::Schedule;
 use serde_json::{Map, Value, json};
 
@@ -16,6 +17,20 @@ fn leg_record(window: &EpisodeWindow, ended: usize, policy_dt: f64) -> Value {
         "fall_rate": window.fall_rate(),
         "mean_length_s": window.mean_steps().map(|s| s * policy_dt),
     })
+}
+
+/// The three-leg episodes: [`leg_record`] of them all, and of each manipulation leg under `by_leg`.
+fn three_leg_record(windows: &BalanceWindows, ep: &EpisodeStats, policy_dt: f64) -> Value {
+    let ended =
+        |leg: Option<usize>| ep.ended.iter().filter(|e| e.leg.is_some() && (leg.is_none() || e.leg == leg)).count();
+    let mut record = leg_record(&windows.three_leg, ended(None), policy_dt);
+    let by_leg: Map<String, Value> = LEG_NAMES
+        .iter()
+        .enumerate()
+        .map(|(l, name)| (name.to_string(), leg_record(&windows.by_leg[l], ended(Some(l)), policy_dt)))
+        .collect();
+    record["by_leg"] = Value::Object(by_leg);
+    record
 }
 
 /// One PPO iteration's record: rewards (total and per term), episodes (three-leg and four-leg
@@ -42,8 +57,8 @@ pub fn ppo_record(
         "mean_episode_length": s.mean_episode_length,
         "episodes": s.episodes,
         "fall_rate": ep.fall_rate(),
-        "three_leg": leg_record(&windows.three_leg, ep.ended.iter().filter(|e| !e.four_leg).count(), policy_dt),
-        "four_leg": leg_record(&windows.four_leg, ep.ended.iter().filter(|e| e.four_leg).count(), policy_dt),
+        "three_leg": three_leg_record(windows, ep, policy_dt),
+        "four_leg": leg_record(&windows.four_leg, ep.ended.iter().filter(|e| e.four_leg()).count(), policy_dt),
         "negative_sum_share": ep.negative_sum_share(),
         "reach_scale": schedule.map(|c| c.reach),
         "shaping_scale": schedule.map(|c| c.shaping),
@@ -96,9 +111,12 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
     props.insert("stage".into(), json!({ "type": "string" }));
     let leg: Map<String, Value> =
         ["ended", "window", "fall_rate", "mean_length_s"].iter().map(|f| (f.to_string(), number())).collect();
-    for kind in ["three_leg", "four_leg"] {
-        props.insert(kind.into(), json!({ "type": "object", "properties": leg.clone() }));
-    }
+    let by_leg: Map<String, Value> =
+        LEG_NAMES.iter().map(|n| (n.to_string(), json!({ "type": "object", "properties": leg.clone() }))).collect();
+    let mut three_leg = leg.clone();
+    three_leg.insert("by_leg".into(), json!({ "type": "object", "properties": by_leg }));
+    props.insert("three_leg".into(), json!({ "type": "object", "properties": three_leg }));
+    props.insert("four_leg".into(), json!({ "type": "object", "properties": leg }));
     let terms: Map<String, Value> = term_names.iter().map(|n| (n.to_string(), number())).collect();
     props.insert("terms".into(), json!({ "type": "object", "properties": terms }));
     json!({ "title": format!("alam.{stage}.Iteration"), "type": "object", "properties": props })
