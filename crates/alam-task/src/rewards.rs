@@ -284,8 +284,8 @@ pub fn collision(r: &RewardInput) -> f32 {
 }
 
 /// The lifted manipulation foot on the ground (1 or 0): the locomotion legs let the trunk sink
-/// or tilt onto the leg that should be free (ours, not in Table 2; in stage 1 most falls come
-/// after it: `experiments/stage1/manipulation-foot-contact`).
+/// or tilt onto the leg that should be free (ours, not in Table 2; half the default's stage-1
+/// falls are such collapses: `experiments/stage1/manipulation-foot-contact`).
 pub fn manipulation_foot_contact(r: &RewardInput) -> f32 {
     let touching = (0..NUM_LEGS).any(|l| !r.legs[l] && r.state.foot_contact[l]);
     if r.manipulation_foot_lifted && touching { 1.0 } else { 0.0 }
@@ -464,7 +464,7 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("joint_limits", -1.0, locomotion_joint_limits),
     // Not in Table 2 (weight 0: the paper's set); legged_gym's stepping reward, on request.
     t("feet_air_time", 0.0, naive_feet_air_time),
-    // Not in Table 2 (weight 0: the paper's set); configs/default.toml sets it.
+    // Not in Table 2 (weight 0: the paper's set); −1 in experiments/stage1/manipulation-foot-contact.
     t("manipulation_foot_contact", 0.0, manipulation_foot_contact),
 ];
 
