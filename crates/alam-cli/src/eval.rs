@@ -102,7 +102,8 @@ pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Re
     let exps = experiments(&a.experiment);
     let policy = TrainedPolicy::new(&run, exps.iter().any(|&e| e != Experiment::Locomotion))?;
     crate::use_threads(a.threads)?;
-    let setup = EvalSetup::nominal(Arc::new(model), policy.task_config()?, None);
+    let stop = crate::stop_on_ctrl_c("stopping the eval; the experiments finished so far are written")?;
+    let setup = EvalSetup::nominal(Arc::new(model), policy.task_config()?, None).with_stop(stop);
     let out = a.out.clone().unwrap_or_else(|| run.join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
     let names: Vec<&str> = exps.iter().map(|e| e.name()).collect();
@@ -135,7 +136,12 @@ pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Re
     let started = std::time::Instant::now();
     let mut on_start = |e: Experiment| {
         bar.set_prefix(e.name());
-        bar.println(format!("{}: running", e.name()));
+        // Where stderr is no terminal the bar is hidden and prints nothing: plain lines then.
+        if bar.is_hidden() {
+            eprintln!("{}: running", e.name());
+        } else {
+            bar.println(format!("{}: running", e.name()));
+        }
     };
     let result = alam_eval::evaluate(&setup, &policy, &cfg, &exps, &out, &mut on_start);
     done.store(true, Ordering::Relaxed);
@@ -143,6 +149,18 @@ pub fn run(a: EvalArgs, model: RobotModel, urdf: Option<&PathBuf>) -> anyhow::Re
     bar.finish_and_clear();
     let mut results = result?;
     results.command = command;
+    if let Some(e) = results.interrupted {
+        let finished: Vec<&str> = exps.iter().take_while(|&&x| x != e).map(|x| x.name()).collect();
+        anyhow::ensure!(!finished.is_empty(), "interrupted (Ctrl-C) during {}: nothing written", e.name());
+        report::write_report(&results, &out)?;
+        anyhow::bail!(
+            "interrupted (Ctrl-C) during {}: {} holds {} only (\"interrupted\": \"{}\")",
+            e.name(),
+            out.join(report::RESULTS_FILE).display(),
+            finished.join(", "),
+            e.name()
+        );
+    }
     let files = report::write_report(&results, &out)?;
     let steps = counter.load(Ordering::Relaxed);
     let secs = started.elapsed().as_secs_f64();

@@ -1,6 +1,9 @@
 //! `alam export-weights`: ONNX and safetensors of a run's policies, with policy.json.
 
 use std::path::PathBuf;
+use std::sync::Arc;
+
+use alam_robot::RobotModel;
 
 use alam_train::RunDir;
 use alam_train::export::{Formats, export_run};
@@ -30,7 +33,7 @@ pub struct ExportArgs {
     out: Option<PathBuf>,
 }
 
-pub fn run(a: ExportArgs) -> anyhow::Result<()> {
+pub fn run(a: ExportArgs, model: RobotModel) -> anyhow::Result<()> {
     let run = RunDir::new(a.run.clone());
     anyhow::ensure!(run.exists(), "--run {}: not a run folder (no config.toml)", a.run.display());
     let out = a.out.unwrap_or_else(|| a.run.join("export"));
@@ -39,7 +42,7 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
         Format::Safetensors => Formats { onnx: false, safetensors: true },
         Format::All => Formats { onnx: true, safetensors: true },
     };
-    for path in export_run(&run, &out, formats)? {
+    for path in export_run(&run, &Arc::new(model), &out, formats)? {
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -7,6 +7,8 @@ mod play;
 mod train;
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// mimalloc for the many small allocations, with the large tensor buffers that the PPO update
 /// frees and reallocates every mini-batch kept for reuse instead of going back to the kernel
@@ -106,6 +108,21 @@ fn use_threads(threads: Option<usize>) -> anyhow::Result<()> {
         .with_context(|| format!("--threads {n}: cannot start the worker threads"))
 }
 
+/// A flag raised by the first Ctrl-C (`what`: what the command does then); a second exits at once.
+fn stop_on_ctrl_c(what: &'static str) -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("\nsecond Ctrl-C: exiting at once");
+            std::process::exit(130);
+        }
+        eprintln!("\nCtrl-C: {what} (Ctrl-C again to quit at once)");
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
 /// `alam obs-layout`: the one declared layout of each policy input.
 fn print_obs_layouts(json: bool) -> anyhow::Result<()> {
     use alam_task::ObsLayout;
@@ -128,7 +145,7 @@ fn main() -> ExitCode {
         Command::Play(args) => play::run(args, model),
         Command::Train(args) => train::run(args, model),
         Command::Eval(args) => eval::run(args, model, cli.urdf.as_ref()),
-        Command::ExportWeights(args) => export::run(args),
+        Command::ExportWeights(args) => export::run(args, model),
         Command::Report { run, out } => report(&run, out),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });

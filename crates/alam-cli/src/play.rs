@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 use alam_log::McapLog;
 use alam_robot::RobotModel;
@@ -183,7 +184,13 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
     let steps = (a.seconds as f64 / policy_dt).round().max(1.0) as usize;
     let targets = vec![alam_robot::default_joint_pose(); a.envs];
     let mut stats = MotionStats::new();
+    let stop = crate::stop_on_ctrl_c("stopping; the log so far is written")?;
+    let mut done = 0;
     for step in 0..steps {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        done = step + 1;
         sim.step(&targets);
         let t = (step + 1) as f64 * policy_dt;
         for i in 0..a.envs {
@@ -203,7 +210,19 @@ pub fn run(a: PlayArgs, model: RobotModel) -> anyhow::Result<()> {
         sim.reset_done();
     }
     let summary = stats.summary(format!("{:?}", a.policy).to_lowercase(), &a, sim.faults());
-    finish(&a, summary, log, steps as f64 * policy_dt)
+    finish(&a, summary, log, done as f64 * policy_dt)?;
+    interrupted(done, steps, policy_dt)
+}
+
+/// Err (a non-zero exit) where Ctrl-C stopped the rollout after `done` of its `steps` steps.
+fn interrupted(done: usize, steps: usize, policy_dt: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        done == steps,
+        "interrupted (Ctrl-C) after {:.2} s of {:.2} s: the summary and log above cover that part only",
+        done as f64 * policy_dt,
+        steps as f64 * policy_dt
+    );
+    Ok(())
 }
 
 /// Writes the summary into the log, closes it and prints the summary.
@@ -274,7 +293,13 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     let mut closest = vec![f32::INFINITY; n];
     let mut last_distance = vec![0.0f32; n];
     let mut leg_steps = [0u64; 4];
+    let stop = crate::stop_on_ctrl_c("stopping; the log so far is written")?;
+    let mut done = 0;
     for step in 0..steps {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        done = step + 1;
         env.observe(&mut obs, &mut none);
         alam_train::export::mean_actions(&manipulation, &obs, &mut actions);
         // Measured after the step; an env whose episode ended has already restarted.
@@ -306,7 +331,8 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
         manipulation_leg_steps: Some(leg_steps),
         ..stats.summary(format!("run {}", run.display()), a, env.task.sim().faults())
     };
-    finish(a, summary, log, steps as f64 * policy_dt)
+    finish(a, summary, log, done as f64 * policy_dt)?;
+    interrupted(done, steps, policy_dt)
 }
 
 fn summary_schema() -> serde_json::Value {

@@ -2,11 +2,9 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use alam_robot::RobotModel;
 use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome};
-use anyhow::Context as _;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -90,6 +88,7 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
                 (Some(from), _) => {
                     let source = RunDir::new(from.clone());
                     anyhow::ensure!(source.exists(), "--from {}: not a run folder (no config.toml)", from.display());
+                    source.require_earlier(stage).map_err(|e| anyhow::anyhow!("--from {e}"))?;
                     from.clone()
                 }
                 (None, Stage::Locomotion) => a.out.clone(),
@@ -135,16 +134,7 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
         anyhow::ensure!(seed == cfg.seed, "--seed {seed}: the run was trained with seed {}", cfg.seed);
         cfg.seed = seed;
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
-            eprintln!("\nsecond Ctrl-C: exiting without a checkpoint");
-            std::process::exit(130);
-        }
-        eprintln!("\nCtrl-C: finishing this iteration, then saving a checkpoint (Ctrl-C again to quit at once)");
-    })
-    .context("installing the Ctrl-C handler")?;
+    let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let outcome = alam_train::train(Arc::new(model), &cfg, &opts, &mut Bars { bar: None })?;

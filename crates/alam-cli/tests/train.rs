@@ -168,10 +168,80 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     assert_clean_error(&alam(&["eval", "--run", "/nonexistent/run"]), "not a run folder");
     assert_clean_error(&alam(&["eval", "--compare", "/nonexistent/eval"]), "results.json");
 
+    ctrl_c_stops_eval_and_play(&out_dir);
+
     let bad = alam(&["play", "--run", run, "--goal", "1,2"]);
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && stderr.starts_with("error:") && stderr.contains("--goal"), "{stderr}");
     assert_clean_error(&alam(&["export-weights", "--run", "/nonexistent/run"]), "not a run folder");
+}
+
+/// Spawns `alam args`, waits for a stderr line starting with `ready` (None: 3 s), sends
+/// SIGINT 1 s later; returns the exit status, stderr and the seconds from SIGINT to exit.
+fn interrupt(args: &[&str], ready: Option<&str>) -> (std::process::ExitStatus, String, f64) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_alam")).args(args).stderr(Stdio::piped()).spawn().unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut seen = Vec::new();
+    match ready {
+        Some(ready) => {
+            for line in lines.by_ref() {
+                let line = line.unwrap();
+                let found = line.starts_with(ready);
+                seen.push(line);
+                if found {
+                    break;
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_secs(1));
+        }
+        None => std::thread::sleep(std::time::Duration::from_secs(3)),
+    }
+    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let t = std::time::Instant::now();
+    seen.extend(lines.map(|l| l.unwrap()));
+    let status = child.wait().unwrap();
+    (status, seen.join("\n"), t.elapsed().as_secs_f64())
+}
+
+/// Ctrl-C stops a long eval within seconds with a non-zero exit: nothing written where no
+/// experiment had finished, else the finished ones marked partial; `alam play` likewise keeps its log.
+fn ctrl_c_stops_eval_and_play(run_dir: &Path) {
+    let run = run_dir.to_str().unwrap();
+    let long = std::fs::read_to_string(repo("configs/eval_smoke.toml")).unwrap().replace("goals = 8", "goals = 4000");
+    let config = write(run_dir, "long_eval.toml", &long);
+    let none = run_dir.join("eval_stopped");
+    let args = ["eval", "--run", run, "--config", &config, "--experiment", "tracking", "--out", none.to_str().unwrap()];
+    let (status, stderr, secs) = interrupt(&args, Some("tracking: running"));
+    assert!(!status.success() && stderr.contains("interrupted (Ctrl-C) during tracking: nothing written"), "{stderr}");
+    assert!(secs < 5.0, "stopped {secs:.1} s after SIGINT");
+    assert!(!none.join("results.json").exists(), "no results.json for an eval stopped before any experiment ended");
+    let part = run_dir.join("eval_partial");
+    let args = [
+        "eval",
+        "--run",
+        run,
+        "--config",
+        &config,
+        "--experiment",
+        "locomotion,tracking",
+        "--out",
+        part.to_str().unwrap(),
+    ];
+    let (status, stderr, secs) = interrupt(&args, Some("tracking: running"));
+    assert!(!status.success() && stderr.contains("holds locomotion only"), "{stderr}");
+    assert!(secs < 5.0, "stopped {secs:.1} s after SIGINT");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(part.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["interrupted"], "tracking");
+    assert!(results["locomotion"]["three_leg"]["episodes"].as_u64() == Some(8) && results["tracking"].is_null());
+    assert!(std::fs::read_to_string(part.join("results.md")).unwrap().contains("**Partial**"));
+    let scene = run_dir.join("play_stopped.mcap");
+    let args = ["play", "--run", run, "--seconds", "5000", "--out", scene.to_str().unwrap()];
+    let (status, stderr, secs) = interrupt(&args, None);
+    assert!(!status.success() && stderr.contains("interrupted (Ctrl-C) after"), "{stderr}");
+    assert!(secs < 5.0, "stopped {secs:.1} s after SIGINT");
+    let (_, json) = read_mcap(&scene);
+    assert_eq!(json["/summary"].len(), 1, "the log is finished with its summary");
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> String {
@@ -230,7 +300,8 @@ fn a_finished_run_is_not_overwritten_and_bad_checkpoints_are_clean_errors() {
     let next = dir.join("next");
     let e =
         alam(&["train", "--config", &smoke, "--out", next.to_str().unwrap(), "--stage", "manipulation", "--from", out]);
-    assert_clean_late_error(&e, "no finished adaptation stage");
+    assert_clean_error(&e, "no finished adaptation stage");
+    assert!(!next.exists(), "a refused start writes nothing");
     // --force starts over.
     ok(&alam(&["train", "--config", &smoke, "--out", out, "--force"]));
     assert!(out_dir.join("manipulation/final").is_dir());
@@ -273,6 +344,47 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains(&format!("locomotion {}/", stopped + 1)), "continues after {stopped}: {stderr}");
     assert!(out_dir.join("manipulation/final").is_dir());
+}
+
+/// A SIGKILLed run keeps its log: the resume finishes the killed run's `train.mcap.partial`
+/// into `train.mcap` up to the checkpoint it goes on from and logs the rest into `train.2.mcap`,
+/// so every iteration is in the run's logs exactly once.
+#[test]
+fn a_killed_run_keeps_its_log_and_every_iteration_is_logged_once() {
+    let dir = scratch("sigkill");
+    let cfg = std::fs::read_to_string(repo("configs/smoke.toml"))
+        .unwrap()
+        .replace("iterations = 6\nsave_every = 3", "iterations = 400\nsave_every = 5");
+    assert!(cfg.contains("save_every = 5"));
+    let config = write(&dir, "long.toml", &cfg);
+    let out_dir = dir.join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_alam"))
+        .args(["train", "--config", &config, "--out", out_dir.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
+        if line.unwrap().starts_with("locomotion 13/") {
+            break;
+        }
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(out_dir.join("train.mcap.partial").is_file() && !out_dir.join("train.mcap").exists());
+    let resolved = std::fs::read_to_string(out_dir.join("config.toml")).unwrap();
+    std::fs::write(out_dir.join("config.toml"), resolved.replace("iterations = 400", "iterations = 20")).unwrap();
+    let out = alam(&["train", "--out", out_dir.to_str().unwrap(), "--resume"]);
+    ok(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("the log of a killed run, finished as"), "{stderr}");
+    assert!(!out_dir.join("train.mcap.partial").exists());
+    let mut iterations = Vec::new();
+    for name in ["train.mcap", "train.2.mcap"] {
+        let (_, json) = read_mcap(&out_dir.join(name));
+        iterations.extend(json["/train/locomotion"].iter().map(|r| r["iteration"].as_u64().unwrap()));
+    }
+    assert_eq!(iterations, (1..=20).collect::<Vec<u64>>(), "every iteration once, in order");
+    assert!(!out_dir.join("train.3.mcap").exists());
 }
 
 /// Stage 1 learns on the Go1: over 60 iterations of 256 envs the mean step reward and the

@@ -3,13 +3,12 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use alam_log::McapLog;
 use alam_ppo::student::Student;
 use alam_ppo::{Runner, Transition, VecEnv};
 use alam_robot::{NUM_JOINTS, RobotModel};
-use alam_sim::{RandomizationConfig, ResetConfig};
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, TaskConfig};
 use alam_train::envs::{LocomotionEnv, ManipulationEnv};
 use alam_train::export::{TrainedPolicies, load_runner, mean_actions};
@@ -27,15 +26,21 @@ pub struct EvalSetup {
     task: TaskConfig,
     threads: Option<usize>,
     env_steps: Arc<AtomicU64>,
+    stop: Option<Arc<AtomicBool>>,
 }
 
 impl EvalSetup {
     /// Nominal envs of `task` for `model`, stepped on a pool of `threads` workers (None: the caller's rayon pool).
     pub fn nominal(model: Arc<RobotModel>, task: TaskConfig, threads: Option<usize>) -> Self {
-        let mut task = task.watched();
-        task.sim.randomization = RandomizationConfig::none();
-        task.sim.reset = ResetConfig::none();
-        Self { model, task, threads, env_steps: Arc::default() }
+        let task = task.nominal();
+        Self { model, task, threads, env_steps: Arc::default(), stop: None }
+    }
+
+    /// Stops every experiment on this setup at its next policy step once `stop` is raised
+    /// (Ctrl-C): the experiment returns [`EvalError::Interrupted`].
+    pub fn with_stop(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = Some(stop);
+        self
     }
 
     /// Env-steps simulated so far by every experiment on this setup (for progress displays).
@@ -63,9 +68,13 @@ impl EvalSetup {
         (seconds / self.policy_dt()).round().max(1.0) as usize
     }
 
-    /// Counts `n` env-steps simulated (for progress displays).
-    pub(crate) fn count_env_steps(&self, n: u64) {
+    /// Counts `n` env-steps simulated (for progress displays); Err once the stop flag is up.
+    pub(crate) fn count_env_steps(&self, n: u64) -> Result<(), EvalError> {
         self.env_steps.fetch_add(n, Ordering::Relaxed);
+        match &self.stop {
+            Some(stop) if stop.load(Ordering::Relaxed) => Err(EvalError::Interrupted),
+            _ => Ok(()),
+        }
     }
 
     /// `n` locomotion envs (stage 1's task) whose episodes last `seconds`: the time-out ends each trial.
@@ -390,7 +399,7 @@ pub fn run_batches(
         }
         for step in 0..steps {
             agent.step(&mut ended);
-            setup.env_steps.fetch_add(n as u64, Ordering::Relaxed);
+            setup.count_env_steps(n as u64)?;
             if let Some(s) = &draw {
                 s.draw(agent.task(), (step + 1) as f64 * dt);
             }

@@ -36,6 +36,9 @@ pub enum EvalError {
     /// A results file could not be read.
     #[error("{0}: {1}")]
     Read(PathBuf, String),
+    /// The stop flag was raised (Ctrl-C) while an experiment ran.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// One experiment of §4.
@@ -102,6 +105,9 @@ pub struct Results {
     pub policy: String,
     /// The settings.
     pub config: EvalConfig,
+    /// The experiment a stop (Ctrl-C) cut short: it and the ones after it are missing.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub interrupted: Option<Experiment>,
     /// Stage 1's locomotion policy.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub locomotion: Option<locomotion::LocomotionResult>,
@@ -129,7 +135,8 @@ pub fn mean(v: &[f32]) -> Option<f32> {
 
 /// Runs `experiments` with `policy` on `setup`'s envs, writing each experiment's MCAP
 /// (`OUT/<experiment>.mcap`) into `out` when `cfg.scene_envs > 0`; `started` is told each
-/// experiment as it begins.
+/// experiment as it begins. A stop ([`EvalSetup::with_stop`]) ends the eval with the
+/// experiments finished so far and the one it cut short in [`Results::interrupted`].
 pub fn evaluate(
     setup: &EvalSetup,
     policy: &dyn Policy,
@@ -144,20 +151,42 @@ pub fn evaluate(
         config: cfg.clone(),
         ..Results::default()
     };
-    let batch = cfg.batch_envs;
     for &e in experiments {
         started(e);
-        if e == Experiment::Locomotion {
-            results.locomotion = Some(locomotion::run(setup, policy, &cfg.locomotion, batch)?);
-            continue;
+        match run_one(setup, policy, cfg, e, out, &mut results) {
+            Err(EvalError::Interrupted) => {
+                results.interrupted = Some(e);
+                break;
+            }
+            r => r?,
         }
-        let mut scene = if cfg.scene_envs > 0 {
-            let path = out.join(format!("{}.mcap", e.name()));
-            Some(harness::Scene::create(&path, setup.model(), cfg.scene_envs, e.scene_spacing())?)
-        } else {
-            None
-        };
-        let s = scene.as_mut();
+    }
+    Ok(results)
+}
+
+/// Runs one experiment into its field of `results`.
+fn run_one(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    cfg: &EvalConfig,
+    e: Experiment,
+    out: &Path,
+    results: &mut Results,
+) -> Result<(), EvalError> {
+    let batch = cfg.batch_envs;
+    if e == Experiment::Locomotion {
+        results.locomotion = Some(locomotion::run(setup, policy, &cfg.locomotion, batch)?);
+        return Ok(());
+    }
+    let mut scene = if cfg.scene_envs > 0 {
+        let path = out.join(format!("{}.mcap", e.name()));
+        Some(harness::Scene::create(&path, setup.model(), cfg.scene_envs, e.scene_spacing())?)
+    } else {
+        None
+    };
+    let s = scene.as_mut();
+    // Each run leaves its result in `results`; a stop still closes the scene drawn so far.
+    let ran = (|| -> Result<(), EvalError> {
         match e {
             Experiment::Locomotion => unreachable!("run above"),
             Experiment::Stand => results.stand = Some(stand::run(setup, policy, &cfg.stand, batch, s)?),
@@ -169,9 +198,10 @@ pub fn evaluate(
             Experiment::Radial => results.radial = Some(radial::run(setup, policy, &cfg.radial, batch, s)?),
             Experiment::Far => results.far = Some(far::run(setup, policy, &cfg.far, batch, s)?),
         }
-        if let Some(scene) = scene {
-            scene.finish()?;
-        }
+        Ok(())
+    })();
+    if let Some(scene) = scene {
+        scene.finish()?;
     }
-    Ok(results)
+    ran
 }

@@ -197,7 +197,7 @@ pub fn run(
                 *c = env.task.command(i);
             }
             env.step(&actions, &mut transition);
-            setup.count_env_steps(n as u64);
+            setup.count_env_steps(n as u64)?;
             for i in 0..n {
                 if !running[i] {
                     continue;

@@ -107,6 +107,13 @@ pub fn markdown(r: &Results) -> String {
          the simulated manipulation foot.\n",
         r.policy, r.alam_version
     );
+    if let Some(e) = r.interrupted {
+        let _ = writeln!(
+            w,
+            "**Partial**: stopped (Ctrl-C) during {}; it and the experiments after it are missing.\n",
+            e.name()
+        );
+    }
     let _ = writeln!(w, "## Summary\n\n| metric | this run | paper (ALaM) |\n|---|---|---|");
     for (m, v, p) in headlines(r) {
         let _ = writeln!(w, "| {m} | {v} | {p} |");

@@ -99,9 +99,7 @@ pub fn body_names(model: &RobotModel) -> Vec<String> {
 impl McapLog {
     /// Creates `path` (written as `path.partial` until [`Self::finish`]).
     pub fn create(path: &Path) -> Result<Self, LogError> {
-        let mut partial = path.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = PathBuf::from(partial);
+        let partial = partial_path(path);
         let _ = std::fs::remove_file(&partial);
         let ctx = Context::new();
         let handle = McapWriter::new()
@@ -271,6 +269,63 @@ impl McapLog {
         std::fs::rename(&partial, &path).map_err(|source| LogError::Io { path: path.clone(), source })?;
         Ok(path)
     }
+}
+
+/// `path` with `.partial` appended: where [`McapLog`] writes until it finishes.
+pub fn partial_path(path: &Path) -> PathBuf {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    PathBuf::from(partial)
+}
+
+/// Finishes the log a killed process left at `partial_path(path)` into a valid MCAP at `path`
+/// (with its summary), then deletes the partial file. Keeps its records up to its last whole
+/// chunk, and of those the ones before the first message for which `stop(topic, data)` holds
+/// (e.g. the first iteration after the checkpoint a resume goes on from). Returns the messages kept.
+pub fn recover_partial(path: &Path, mut stop: impl FnMut(&str, &[u8]) -> bool) -> Result<usize, LogError> {
+    use mcap::records::{MessageHeader, Record};
+    let partial = partial_path(path);
+    let read = |why: String| LogError::Read { path: partial.clone(), why };
+    let bytes = std::fs::read(&partial).map_err(|e| read(e.to_string()))?;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".recovering");
+    let tmp = PathBuf::from(tmp);
+    let write = |e: mcap::McapError| LogError::Read { path: tmp.clone(), why: e.to_string() };
+    let file = File::create(&tmp).map_err(|source| LogError::Io { path: tmp.clone(), source })?;
+    let mut out = mcap::Writer::new(BufWriter::new(file)).map_err(write)?;
+    let (mut schemas, mut channels) = (BTreeMap::new(), BTreeMap::new());
+    let mut kept = 0;
+    // A killed writer leaves its last chunk cut off: the records end at the first error.
+    for record in mcap::read::ChunkFlattener::new(&bytes).map_err(|e| read(e.to_string()))?.map_while(Result::ok) {
+        match record {
+            Record::Schema { header, data } if !schemas.contains_key(&header.id) => {
+                schemas.insert(header.id, out.add_schema(&header.name, &header.encoding, &data).map_err(write)?);
+            }
+            Record::Channel(c) if !channels.contains_key(&c.id) => {
+                let schema = if c.schema_id == 0 { 0 } else { schemas.get(&c.schema_id).copied().unwrap_or(0) };
+                channels.insert(
+                    c.id,
+                    (out.add_channel(schema, &c.topic, &c.message_encoding, &c.metadata).map_err(write)?, c.topic),
+                );
+            }
+            Record::Message { header, data } => {
+                let Some((id, topic)) = channels.get(&header.channel_id) else { continue };
+                if stop(topic, &data) {
+                    break;
+                }
+                out.write_to_known_channel(&MessageHeader { channel_id: *id, ..header }, &data).map_err(write)?;
+                kept += 1;
+            }
+            Record::Metadata(m) => out.write_metadata(&m).map_err(write)?,
+            _ => {}
+        }
+    }
+    out.finish().map_err(write)?;
+    let file = out.into_inner().into_inner().map_err(|e| LogError::Io { path: tmp.clone(), source: e.into_error() })?;
+    file.sync_all().map_err(|source| LogError::Io { path: tmp.clone(), source })?;
+    std::fs::rename(&tmp, path).map_err(|source| LogError::Io { path: path.to_path_buf(), source })?;
+    std::fs::remove_file(&partial).map_err(|source| LogError::Io { path: partial.clone(), source })?;
+    Ok(kept)
 }
 
 /// The JSON records on `topic` of an MCAP file, finished or still being written (a

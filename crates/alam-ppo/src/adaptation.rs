@@ -163,6 +163,11 @@ impl ObsHistory {
         }
     }
 
+    /// The histories, `envs × H × step`, oldest first.
+    pub fn values(&self) -> &[f32] {
+        &self.data
+    }
+
     /// Empties every history.
     pub fn clear(&mut self) {
         self.data.fill(0.0);

@@ -145,8 +145,10 @@ impl ResetConfig {
 
     fn validate(&self) -> Result<(), String> {
         range("sim.reset.joint_scale", self.joint_scale, 0.0, 3.0)?;
-        if !(self.yaw >= 0.0 && self.xy >= 0.0 && self.drop_height >= 0.0) {
-            return Err("sim.reset.yaw, xy and drop_height must be ≥ 0".into());
+        for (k, v) in [("yaw", self.yaw), ("xy", self.xy), ("drop_height", self.drop_height)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("sim.reset.{k} must be a number ≥ 0, got {v}"));
+            }
         }
         Ok(())
     }

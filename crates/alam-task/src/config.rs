@@ -97,30 +97,55 @@ impl TaskConfig {
         self.sim.validate()?;
         let pos =
             |k: &str, v: f32| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{k} must be > 0, got {v}")) };
+        let non_negative = |k: &str, v: f32| {
+            if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(format!("{k} must be a number ≥ 0, got {v}")) }
+        };
+        let range = |k: &str, [lo, hi]: [f32; 2]| {
+            if lo.is_finite() && hi.is_finite() && lo <= hi {
+                Ok(())
+            } else {
+                Err(format!("{k} must be [lo, hi] with lo ≤ hi, finite, got [{lo}, {hi}]"))
+            }
+        };
         pos("action_scale", self.action_scale)?;
         pos("command_resample_seconds", self.command_resample_seconds)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
-        if self.obs_noise.is_nan() || self.obs_noise < 0.0 {
-            return Err(format!("obs_noise must be ≥ 0, got {}", self.obs_noise));
+        range("goals.height", self.goals.height)?;
+        let c = &self.commands;
+        for (k, r) in [("lin_vel_x", c.lin_vel_x), ("lin_vel_y", c.lin_vel_y), ("yaw_rate", c.yaw_rate)] {
+            range(&format!("commands.{k}"), r)?;
         }
+        non_negative("obs_noise", self.obs_noise)?;
         if !(0.0..=1.0).contains(&self.p_all_locomotion) {
             return Err(format!("p_all_locomotion must be in [0, 1], got {}", self.p_all_locomotion));
         }
-        if self.leg_hysteresis.is_nan() || self.leg_hysteresis < 0.0 {
-            return Err(format!("leg_hysteresis must be ≥ 0, got {}", self.leg_hysteresis));
-        }
+        non_negative("leg_hysteresis", self.leg_hysteresis)?;
         self.scripted_leg.validate()?;
         self.curriculum.validate()?;
-        if !(self.negative_reward_sigma.is_finite() && self.negative_reward_sigma >= 0.0) {
-            return Err(format!("negative_reward_sigma must be ≥ 0, got {}", self.negative_reward_sigma));
-        }
+        non_negative("negative_reward_sigma", self.negative_reward_sigma)?;
         if !(self.termination_penalty.is_finite() && self.termination_penalty <= 0.0) {
             return Err(format!("termination_penalty must be ≤ 0 (a penalty), got {}", self.termination_penalty));
         }
         let k = &self.reward_constants;
-        for (name, v) in [("sigma1", k.sigma1), ("sigma2", k.sigma2), ("sigma_g", k.sigma_g), ("sigma_a", k.sigma_a)] {
+        for (name, v) in [
+            ("sigma1", k.sigma1),
+            ("sigma2", k.sigma2),
+            ("sigma_g", k.sigma_g),
+            ("sigma_a", k.sigma_a),
+            ("slip_lin_vel", k.slip_lin_vel),
+            ("slip_ang_vel", k.slip_ang_vel),
+            ("naive_tracking_sigma", k.naive_tracking_sigma),
+        ] {
             pos(&format!("reward_constants.{name}"), v)?;
+        }
+        non_negative("reward_constants.naive_air_time", k.naive_air_time)?;
+        for (table, w) in
+            [("locomotion_rewards", &self.locomotion_rewards), ("manipulation_rewards", &self.manipulation_rewards)]
+        {
+            if let Some((term, v)) = w.weights.iter().find(|(_, v)| !v.is_finite()) {
+                return Err(format!("{table}.weights.{term} must be a finite number, got {v}"));
+            }
         }
         Ok(())
     }
@@ -129,6 +154,15 @@ impl TaskConfig {
     /// episode starting at zero.
     pub fn watched(&self) -> Self {
         Self { obs_noise: 0.0, random_initial_episode_length: false, ..self.clone() }
+    }
+
+    /// [`Self::watched`] with the domain parameters at their nominal values and every env
+    /// starting in the default pose at its origin (the evals of §4.1, the export's test vectors).
+    pub fn nominal(&self) -> Self {
+        let mut cfg = self.watched();
+        cfg.sim.randomization = alam_sim::RandomizationConfig::none();
+        cfg.sim.reset = alam_sim::ResetConfig::none();
+        cfg
     }
 
     /// How the locomotion task's weighted reward terms combine.

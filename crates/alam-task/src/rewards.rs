@@ -1,6 +1,7 @@
 //! Reward terms of Tables 2 and 3 (and the baselines'), each a small named function of a
-//! [`RewardInput`]; weights live in config. Adding a term is one function and one line in a
-//! term table.
+//! [`RewardInput`]. Each term's default weight (the paper's) is in the term tables at the end
+//! of this file; a config overrides it by name (`[task.locomotion_rewards.weights]`). Adding a
+//! term is one function and one line in a term table.
 //!
 //! Every term returns its unweighted value; a [`RewardSet`] multiplies by the weight (and by
 //! the policy step dt when `scale_by_dt` is set, as legged_gym does) and sums.
@@ -464,7 +465,7 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("joint_limits", -1.0, locomotion_joint_limits),
     // Not in Table 2 (weight 0: the paper's set); legged_gym's stepping reward, on request.
     t("feet_air_time", 0.0, naive_feet_air_time),
-    // Not in Table 2 (weight 0: the paper's set); −1 in experiments/stage1/manipulation-foot-contact.
+    // Not in Table 2 (weight 0: the paper's set); configs/default.toml sets −1.
     t("manipulation_foot_contact", 0.0, manipulation_foot_contact),
 ];
 
@@ -528,7 +529,7 @@ pub fn manipulation_terms() -> Vec<Term> {
     MANIPULATION.to_vec()
 }
 
-/// Reward settings of one policy: per-term weight overrides and scaling.
+/// Weight overrides of one policy's terms, by term name (`[task.*_rewards.weights]`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardWeights {

@@ -223,6 +223,11 @@ impl TrainConfig {
         at_least("adaptation.save_every", a.save_every, 1)?;
         a.module.validate().map_err(|e| e.replacen("adaptation.", "adaptation.module.", 1))?;
         positive("adaptation.module.learning_rate", a.module.learning_rate as f32)?;
+        if let alam_ppo::adaptation::AdaptationArch::Mlp { hidden } = &a.module.arch
+            && (hidden.is_empty() || hidden.contains(&0))
+        {
+            return Err(format!("adaptation.module.arch.hidden must be non-empty sizes ≥ 1, got {hidden:?}"));
+        }
         if self.locomotion.ppo.network.latent == 0 {
             return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
         }

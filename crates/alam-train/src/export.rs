@@ -5,17 +5,19 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use alam_ppo::onnx::{Dim, Graph};
 use alam_ppo::student::Student;
-use alam_ppo::{CheckpointError, Runner};
-use alam_robot::{LEG_NAMES, NUM_JOINTS, default_joint_pose, joint_name};
-use alam_task::{MANIPULATION_ACTIONS, ObsLayout};
+use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
+use alam_robot::{LEG_NAMES, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};
+use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ObsLayout};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};
 use serde_json::{Value, json};
 
 use crate::config::TrainConfig;
+use crate::envs::LocomotionEnv;
 use crate::pipeline::Stage;
 use crate::run::{RunDir, write_atomically};
 
@@ -181,8 +183,54 @@ pub fn test_input(n: usize, salt: u64) -> Vec<f32> {
         .collect()
 }
 
+/// The locomotion test vector with a real history: one nominal env walked by the student for
+/// H + 5 steps from the default pose, with the run's task (its leg mix and commands).
+struct RecordedStep {
+    /// The raw observation of the last step.
+    obs: Vec<f32>,
+    /// The normalised history before it, H × obs, oldest first (the graph's `history` input).
+    history: Vec<f32>,
+    /// The unmasked mean actions for it.
+    actions: Vec<f32>,
+}
+
+fn recorded_step(
+    student: &mut Student,
+    model: &Arc<RobotModel>,
+    cfg: &TrainConfig,
+) -> Result<RecordedStep, ExportError> {
+    let task = LocomotionTask::new(model.clone(), cfg.task.nominal(), 1, 0, Some(1))
+        .map_err(|e| ExportError::Run(format!("the test vector's env: {e}")))?;
+    let mut env = LocomotionEnv::new(task);
+    let d = env.obs_size();
+    let (mut obs, mut privileged) = (vec![0.0; d], vec![0.0; env.privileged_size()]);
+    let (mut mask, mut actions) = (vec![0.0; NUM_JOINTS], vec![0.0; NUM_JOINTS]);
+    let mut transition = Transition::new(1);
+    student.clear();
+    let mut fresh = true;
+    for _ in 0..student.history_len() + 5 {
+        env.observe(&mut obs, &mut privileged);
+        env.action_mask(&mut mask);
+        student.act(&obs, &[fresh], &mask, &mut actions);
+        env.step(&actions, &mut transition);
+        fresh = transition.done[0];
+    }
+    env.observe(&mut obs, &mut privileged);
+    let history = student.history().values().to_vec();
+    student.act(&obs, &[fresh], &[1.0; NUM_JOINTS], &mut actions);
+    if fresh {
+        return Err(ExportError::Run("the test vector's episode ended within H + 5 steps".into()));
+    }
+    Ok(RecordedStep { obs, history, actions })
+}
+
 /// Writes the exports of `run` into `out`; returns the files written.
-pub fn export_run(run: &RunDir, out: &Path, formats: Formats) -> Result<Vec<PathBuf>, ExportError> {
+pub fn export_run(
+    run: &RunDir,
+    model: &Arc<RobotModel>,
+    out: &Path,
+    formats: Formats,
+) -> Result<Vec<PathBuf>, ExportError> {
     let mut p = TrainedPolicies::load(run, 1)?;
     std::fs::create_dir_all(out).map_err(|source| ExportError::Io { path: out.to_path_buf(), source })?;
     let mut written = Vec::new();
@@ -209,12 +257,14 @@ pub fn export_run(run: &RunDir, out: &Path, formats: Formats) -> Result<Vec<Path
         manip.extend(normalizer_tensors("normalizer", p.manipulation.obs_normalizer.as_ref()));
         put("manipulation.safetensors", &safetensors_bytes(&manip, meta("manipulation & base-command policy")))?;
     }
-    // Test vectors: what alam computes for one input (the locomotion history starts empty).
+    // Test vectors: what alam computes for one input, the locomotion policy's once from an
+    // empty history and once from a recorded one.
     let (dl, h) = (p.locomotion.obs_size(), p.locomotion.history_len());
     let loco_obs = test_input(dl, 1);
     let mut loco_actions = vec![0.0; NUM_JOINTS];
     p.locomotion.clear();
     p.locomotion.act(&loco_obs, &[true], &[1.0; NUM_JOINTS], &mut loco_actions);
+    let recorded = recorded_step(&mut p.locomotion, model, &p.config)?;
     let dm = p.manipulation.sizes()[0];
     let manip_obs = test_input(dm, 2);
     let mut manip_actions = vec![0.0; MANIPULATION_ACTIONS];
@@ -245,6 +295,12 @@ pub fn export_run(run: &RunDir, out: &Path, formats: Formats) -> Result<Vec<Path
             "observation": ObsLayout::locomotion(),
             "actions_masked": "multiply the manipulation leg's three joints by 0 (leg_state = 0)",
             "test_vector": { "obs": loco_obs, "history": "zeros", "actions": loco_actions },
+            "test_vector_recorded": {
+                "about": format!("step {} of a nominal episode from the default pose; history: the {h} normalised observations before it, oldest first, flattened", h + 6),
+                "obs": recorded.obs,
+                "history": recorded.history,
+                "actions": recorded.actions,
+            },
         },
         "manipulation": {
             "onnx": "manipulation.onnx",

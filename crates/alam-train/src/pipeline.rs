@@ -57,6 +57,11 @@ impl Stage {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }
 
+    /// The stages whose final checkpoints this one builds on.
+    pub fn earlier(self) -> &'static [Stage] {
+        &Self::ALL[..self as usize]
+    }
+
     fn index(self) -> u64 {
         self as u64
     }
@@ -242,6 +247,9 @@ pub fn train(
     progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
     cfg.check_machine().map_err(TrainError::Unsupported)?;
+    if let Some((stage, from)) = &opts.only {
+        RunDir::new(from.clone()).require_earlier(*stage).map_err(TrainError::Missing)?;
+    }
     let pool = alam_sim::worker_pool(opts.threads).map_err(TaskError::from)?;
     pool.install(|| train_on_current_pool(model, cfg, opts, progress))
 }
@@ -253,6 +261,11 @@ fn train_on_current_pool(
     progress: &mut (dyn Progress + Send),
 ) -> Result<TrainOutcome, TrainError> {
     let run = &opts.run;
+    let stages: Vec<Stage> = match &opts.only {
+        Some((stage, _)) => vec![*stage],
+        None => Stage::ALL.to_vec(),
+    };
+    recover_killed_logs(run, &stages, progress)?;
     let log = McapLog::create(&run.next_log_path())?;
     log.metadata("config", [("toml".to_string(), cfg.to_toml())].into())?;
     let scene_envs = cfg.log.scene_envs.max(1);
@@ -260,10 +273,6 @@ fn train_on_current_pool(
     log.log_robot(&model, scene_envs, now());
     let names = alam_log::body_names(&model);
     let mut ctx = Context { model, cfg, opts, log, progress, names };
-    let stages: Vec<Stage> = match &opts.only {
-        Some((stage, _)) => vec![*stage],
-        None => Stage::ALL.to_vec(),
-    };
     let mut outcome = TrainOutcome::Finished;
     for stage in stages {
         if run.stage_finished(stage) {
@@ -290,6 +299,31 @@ fn train_on_current_pool(
     ctx.log.log_text(&text, false, now());
     ctx.log.finish()?;
     Ok(outcome)
+}
+
+/// Finishes the logs a killed process left as `.partial` files into valid MCAPs, up to the
+/// iteration this run goes on from (the first unfinished stage's newest checkpoint), so that
+/// the run's logs hold every iteration once; this process then logs into the next free name.
+fn recover_killed_logs(run: &RunDir, stages: &[Stage], progress: &mut (dyn Progress + Send)) -> Result<(), TrainError> {
+    let Some(&resumed) = stages.iter().find(|&&s| !run.stage_finished(s)) else { return Ok(()) };
+    let from = run.latest_checkpoint(resumed).map_or(0, |(it, _)| it);
+    let topic = format!("/train/{}", resumed.name());
+    for partial in run.log_files().into_iter().filter(|p| p.extension().is_some_and(|e| e == "partial")) {
+        let path = partial.with_extension("");
+        let after_checkpoint = |t: &str, data: &[u8]| {
+            t == topic
+                && serde_json::from_slice::<serde_json::Value>(data)
+                    .is_ok_and(|r| r["iteration"].as_u64().is_some_and(|it| it > from))
+        };
+        let kept = alam_log::recover_partial(&path, after_checkpoint)?;
+        progress.message(&format!(
+            "{}: the log of a killed run, finished as {} ({kept} messages, up to {} iteration {from})",
+            partial.display(),
+            path.display(),
+            resumed.name()
+        ));
+    }
+    Ok(())
 }
 
 /// Where the earlier stages' final checkpoints are read from.

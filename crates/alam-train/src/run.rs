@@ -159,6 +159,11 @@ impl RunDir {
             Err(format!("{}: no finished {} stage (expected {})", self.path.display(), stage.name(), p.display()))
         }
     }
+
+    /// Checks the folder holds the final checkpoints every stage before `stage` leaves.
+    pub fn require_earlier(&self, stage: Stage) -> Result<(), String> {
+        stage.earlier().iter().try_for_each(|&s| self.require_final(s).map(drop))
+    }
 }
 
 /// Whether `path` is an empty or missing folder.

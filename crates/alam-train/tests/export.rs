@@ -48,7 +48,8 @@ fn assert_close(a: &[f32], b: &[f32], what: &str) {
 
 fn check(run: &RunDir) {
     let out = run.path.join("export");
-    let files = export_run(run, &out, Formats { onnx: true, safetensors: true }).unwrap();
+    let model = Arc::new(alam_robot::RobotModel::go1());
+    let files = export_run(run, &model, &out, Formats { onnx: true, safetensors: true }).unwrap();
     assert_eq!(files.len(), 5, "{files:?}");
     let batch = 3;
     let mut p = TrainedPolicies::load(run, batch).unwrap();
@@ -81,6 +82,22 @@ fn check(run: &RunDir) {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("policy.json")).unwrap()).unwrap();
     assert_eq!(meta["locomotion"]["history_length"], h);
     assert_eq!(meta["joint_names"].as_array().unwrap().len(), 12);
+    // The recorded-history vector: a runtime that mis-orders the history input fails it.
+    let tv = &meta["locomotion"]["test_vector_recorded"];
+    let obs: Vec<f32> = serde_json::from_value(tv["obs"].clone()).unwrap();
+    let history: Vec<f32> = serde_json::from_value(tv["history"].clone()).unwrap();
+    let want: Vec<f32> = serde_json::from_value(tv["actions"].clone()).unwrap();
+    assert_eq!(history.len(), h * d);
+    assert!(history[..d].iter().any(|v| *v != 0.0), "the oldest row is a real observation, not padding");
+    let one = load(&out.join("locomotion.onnx"), &[&[1, d], &[1, h, d]]);
+    let run = |hist: &[f32]| values(&one.run(tvec!(tensor(&[1, d], &obs), tensor(&[1, h, d], hist))).unwrap()[0]);
+    assert_close(&run(&history), &want, "locomotion recorded-history test vector");
+    let mut reversed: Vec<f32> = history.chunks(d).rev().flatten().copied().collect();
+    let worst = run(&reversed).iter().zip(&want).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst > 1e-4, "the vector tells a reversed history apart (10× the tolerance): max |Δ| = {worst}");
+    reversed.fill(0.0);
+    let worst = run(&reversed).iter().zip(&want).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst > 1e-4, "the vector tells a zero history apart (10× the tolerance): max |Δ| = {worst}");
     let tv = &meta["manipulation"]["test_vector"];
     let obs: Vec<f32> = serde_json::from_value(tv["obs"].clone()).unwrap();
     let want: Vec<f32> = serde_json::from_value(tv["actions"].clone()).unwrap();
