@@ -1,45 +1,12 @@
 //! Every numeric key of the training config is checked: each key of the resolved default has a
 //! rule below, and each value its rule forbids is refused with an error naming the key's path.
 
+mod support;
+
 use alam_train::TrainConfig;
-use toml::Value;
+use support::config_rules::{Rule, Rule::*, check_every_key};
 
-/// What a key accepts.
-#[derive(Clone, Copy, Debug)]
-enum Rule {
-    /// Any value of its type (seeds, switches where 0 means off).
-    Any,
-    /// A finite number.
-    Finite,
-    /// A finite number > 0.
-    Positive,
-    /// A finite number ≥ 0.
-    NonNegative,
-    /// A finite number ≤ 0 (a penalty).
-    NonPositive,
-    /// In [0, 1].
-    Probability,
-    /// In (0, 1].
-    UnitOpen,
-    /// An integer ≥ 1.
-    Count,
-    /// [lo, hi], finite, lo ≤ hi.
-    Range,
-    /// [lo, hi], 0 ≤ lo ≤ hi.
-    RangeNonNegative,
-    /// [lo, hi], 0 < lo ≤ hi.
-    RangePositive,
-    /// [a, b], 0 ≤ a ≤ b ≤ 1.
-    RangeProbability,
-    /// Layer sizes, each ≥ 1 (may be empty).
-    Sizes,
-    /// Layer sizes, each ≥ 1, at least one.
-    SomeSizes,
-}
-
-use Rule::*;
-
-/// Every numeric key; `*` stands for both PPO stages, `locomotion` and `manipulation`.
+/// Every numeric key; `*` matches one key segment (here the PPO stages, `locomotion` and `manipulation`).
 const RULES: &[(&str, Rule)] = &[
     ("seed", Any),
     ("task.action_scale", Positive),
@@ -125,89 +92,14 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_seconds", Positive),
 ];
 
-fn rule(key: &str) -> Option<Rule> {
-    let stage =
-        |k: &str| ["locomotion.", "manipulation."].iter().find_map(|p| k.strip_prefix(p)).map(|r| format!("*.{r}"));
-    RULES
-        .iter()
-        .find(|(k, _)| *k == key)
-        .or_else(|| RULES.iter().find(|(k, _)| Some(k.to_string()) == stage(key)))
-        .map(|(_, r)| *r)
-}
-
-/// The values `rule` forbids.
-fn bad_values(rule: Rule) -> Vec<Value> {
-    let f = Value::Float;
-    let pair = |a: f64, b: f64| Value::Array(vec![f(a), f(b)]);
-    let sizes = |v: &[i64]| Value::Array(v.iter().map(|&x| Value::Integer(x)).collect());
-    let unordered = [pair(1.0, -1.0), pair(f64::NAN, 1.0), pair(0.0, f64::INFINITY)];
-    match rule {
-        Any => vec![],
-        Finite => vec![f(f64::NAN), f(f64::INFINITY)],
-        Positive => vec![f(0.0), f(-1.0), f(f64::NAN), f(f64::INFINITY)],
-        NonNegative => vec![f(-1.0), f(f64::NAN), f(f64::INFINITY)],
-        NonPositive => vec![f(1.0), f(f64::NAN), f(f64::NEG_INFINITY)],
-        Probability => vec![f(-0.1), f(1.5), f(f64::NAN)],
-        UnitOpen => vec![f(0.0), f(1.5), f(f64::NAN)],
-        Count => vec![Value::Integer(0)],
-        Range => unordered.to_vec(),
-        RangeNonNegative => [&unordered[..], &[pair(-1.0, 1.0)]].concat(),
-        RangePositive => [&unordered[..], &[pair(0.0, 1.0)]].concat(),
-        RangeProbability => [&unordered[..], &[pair(-0.1, 0.5), pair(0.5, 1.5)]].concat(),
-        Sizes => vec![sizes(&[8, 0])],
-        SomeSizes => vec![sizes(&[8, 0]), sizes(&[])],
-    }
-}
-
-/// Every numeric leaf (numbers and arrays of numbers) under `v`, with its dotted path.
-fn numeric_keys(v: &Value, path: &str, out: &mut Vec<String>) {
-    let join = |k: &str| if path.is_empty() { k.to_string() } else { format!("{path}.{k}") };
-    match v {
-        Value::Table(t) => t.iter().for_each(|(k, v)| numeric_keys(v, &join(k), out)),
-        Value::Integer(_) | Value::Float(_) => out.push(path.to_string()),
-        Value::Array(a) if a.iter().all(|x| matches!(x, Value::Integer(_) | Value::Float(_))) => {
-            out.push(path.to_string())
-        }
-        _ => {}
-    }
-}
-
-fn set(root: &mut Value, path: &str, value: Value) {
-    let mut v = root;
-    let parts: Vec<&str> = path.split('.').collect();
-    for p in &parts[..parts.len() - 1] {
-        v = v.get_mut(*p).unwrap_or_else(|| panic!("{path}"));
-    }
-    v.as_table_mut().unwrap().insert(parts[parts.len() - 1].to_string(), value);
-}
-
 #[test]
 fn every_numeric_key_has_a_rule_and_its_bad_values_are_refused_by_name() {
     // The default with a weight override, so the weights table has a key to check.
     let mut cfg = TrainConfig::embedded_default();
     cfg.task.locomotion_rewards.weights.insert("manipulation_foot_contact".into(), -1.0);
-    let root: Value = toml::from_str(&cfg.to_toml()).unwrap();
-    let mut keys = Vec::new();
-    numeric_keys(&root, "", &mut keys);
-    let missing: Vec<&String> = keys.iter().filter(|k| rule(k).is_none()).collect();
-    assert!(missing.is_empty(), "numeric keys without a rule here (add them with their range): {missing:?}");
-    let mut accepted = Vec::new();
-    let mut checked = 0;
-    for key in &keys {
-        for bad in bad_values(rule(key).unwrap()) {
-            let mut edited = root.clone();
-            set(&mut edited, key, bad.clone());
-            let text = toml::to_string(&edited).unwrap();
-            checked += 1;
-            match TrainConfig::from_toml(&text, "test.toml") {
-                Ok(_) => accepted.push(format!("{key} = {bad}")),
-                Err(e) if !e.to_string().contains(key.as_str()) => {
-                    accepted.push(format!("{key} = {bad}: the error does not name the key: {e}"))
-                }
-                Err(_) => {}
-            }
-        }
-    }
-    assert!(accepted.is_empty(), "{} of {checked} bad values went through:\n{}", accepted.len(), accepted.join("\n"));
+    let root: toml::Value = toml::from_str(&cfg.to_toml()).unwrap();
+    let checked = check_every_key(&root, RULES, |text| {
+        TrainConfig::from_toml(text, "test.toml").map(drop).map_err(|e| e.to_string())
+    });
     assert!(checked > 150, "{checked} bad values checked");
 }
