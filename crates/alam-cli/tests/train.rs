@@ -307,6 +307,27 @@ fn a_finished_run_is_not_overwritten_and_bad_checkpoints_are_clean_errors() {
     assert!(out_dir.join("manipulation/final").is_dir());
 }
 
+/// Spawns `alam train --config config --out out_dir` and reads its stderr up to the first line
+/// starting with `prefix`; returns the child and the rest of its stderr.
+fn train_until(
+    config: &str,
+    out_dir: &Path,
+    prefix: &str,
+) -> (std::process::Child, std::io::Lines<BufReader<std::process::ChildStderr>>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_alam"))
+        .args(["train", "--config", config, "--out", out_dir.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with(prefix) {
+            break;
+        }
+    }
+    (child, lines)
+}
+
 #[test]
 fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
     let dir = scratch("ctrl-c");
@@ -314,17 +335,7 @@ fn ctrl_c_saves_a_checkpoint_and_resume_finishes_the_run() {
         std::fs::read_to_string(repo("configs/smoke.toml")).unwrap().replace("iterations = 6", "iterations = 400");
     let config = write(&dir, "long.toml", &cfg);
     let out_dir = dir.join("run");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_alam"))
-        .args(["train", "--config", &config, "--out", out_dir.to_str().unwrap()])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    for line in lines.by_ref() {
-        if line.unwrap().starts_with("locomotion 5/") {
-            break;
-        }
-    }
+    let (mut child, lines) = train_until(&config, &out_dir, "locomotion 5/");
     Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
     let status = child.wait().unwrap();
@@ -358,16 +369,7 @@ fn a_killed_run_keeps_its_log_and_every_iteration_is_logged_once() {
     assert!(cfg.contains("save_every = 5"));
     let config = write(&dir, "long.toml", &cfg);
     let out_dir = dir.join("run");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_alam"))
-        .args(["train", "--config", &config, "--out", out_dir.to_str().unwrap()])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
-        if line.unwrap().starts_with("locomotion 13/") {
-            break;
-        }
-    }
+    let (mut child, _stderr) = train_until(&config, &out_dir, "locomotion 13/");
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(out_dir.join("train.mcap.partial").is_file() && !out_dir.join("train.mcap").exists());
