@@ -4,6 +4,7 @@ mod bench;
 mod eval;
 mod export;
 mod play;
+mod rewards;
 mod train;
 
 use std::path::PathBuf;
@@ -56,6 +57,8 @@ enum Command {
     },
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
+    /// Print every reward term of both policies with the weight and σ in force and where each comes from.
+    Rewards(rewards::RewardsArgs),
     /// Print the observation layouts (term, offset, size, scale, noise) of every policy input.
     ObsLayout {
         /// Print JSON instead of tables.
@@ -147,6 +150,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args, model, cli.urdf.as_ref()),
         Command::ExportWeights(args) => export::run(args, model),
         Command::Report { run, out } => report(&run, out),
+        Command::Rewards(args) => rewards::run(args),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });
     match result {

@@ -125,6 +125,35 @@ fn obs_layout_prints_every_policy_input() {
 }
 
 #[test]
+fn rewards_shows_every_term_in_force_with_its_source() {
+    let out = alam(&["rewards", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let term = |p: usize, name: &str| {
+        v[p]["terms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    // The embedded default sets the one term of ours; the paper's keep Table 2's weights.
+    let contact = term(0, "manipulation_foot_contact");
+    assert_eq!((contact["weight"].as_f64(), contact["default_weight"].as_f64()), (Some(-1.0), Some(0.0)), "{contact}");
+    let moment = term(0, "gravitational_moment");
+    assert_eq!(moment["weight"], moment["default_weight"]);
+    assert_eq!(moment["constant"], serde_json::json!(["sigma_g", 10.0]));
+    assert_eq!(term(1, "joint_acc")["source"], "Table 2's −8e-4 (Table 3 prints −1)");
+    assert_eq!(v[1]["terms"].as_array().unwrap().len(), 11, "Table 3's eleven terms");
+    let naive = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/naive.toml");
+    let text =
+        String::from_utf8_lossy(&alam(&["rewards", "--config", &naive.display().to_string()]).stdout).to_string();
+    assert!(text.contains("tracking_lin_vel") && text.contains("legged_gym"), "{text}");
+    assert_clean_error(&alam(&["rewards", "--run", "/nonexistent-run"]), "--run");
+}
+
+#[test]
 fn bench_learner_reports_update_speed_and_its_split() {
     let out = alam(&["bench", "learner", "--mini-batch", "256", "--repeats", "1", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

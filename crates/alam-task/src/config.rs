@@ -7,7 +7,7 @@ use crate::actions::CommandRanges;
 use crate::curriculum::Curriculum;
 use crate::goals::GoalSampling;
 use crate::legs::LegSelection;
-use crate::rewards::{Balance, Combine, RewardConstants, RewardWeights};
+use crate::rewards::{self, Balance, Combine, RewardConstants, RewardWeights, TermInForce};
 use crate::scripted::ScriptedLegConfig;
 
 /// Settings of both tasks.
@@ -32,6 +32,9 @@ pub struct TaskConfig {
     pub commands: CommandRanges,
     /// Locomotion training: a new base command every this many seconds.
     pub command_resample_seconds: f32,
+    /// Locomotion task: seconds over which the base command in force moves linearly from its
+    /// value to a newly drawn one (from rest at an episode's start); 0: at once, as the paper.
+    pub command_ramp_seconds: f32,
     /// Locomotion training: the scripted manipulation leg.
     pub scripted_leg: ScriptedLegConfig,
     /// Locomotion training: the scripted leg's reach by training progress.
@@ -75,6 +78,7 @@ impl Default for TaskConfig {
             p_all_locomotion: 0.2,
             commands: CommandRanges::default(),
             command_resample_seconds: 10.0,
+            command_ramp_seconds: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
             random_initial_episode_length: true,
@@ -109,6 +113,7 @@ impl TaskConfig {
         };
         pos("action_scale", self.action_scale)?;
         pos("command_resample_seconds", self.command_resample_seconds)?;
+        non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
         range("goals.height", self.goals.height)?;
@@ -127,19 +132,10 @@ impl TaskConfig {
         if !(self.termination_penalty.is_finite() && self.termination_penalty <= 0.0) {
             return Err(format!("termination_penalty must be ≤ 0 (a penalty), got {}", self.termination_penalty));
         }
-        let k = &self.reward_constants;
-        for (name, v) in [
-            ("sigma1", k.sigma1),
-            ("sigma2", k.sigma2),
-            ("sigma_g", k.sigma_g),
-            ("sigma_a", k.sigma_a),
-            ("slip_lin_vel", k.slip_lin_vel),
-            ("slip_ang_vel", k.slip_ang_vel),
-            ("naive_tracking_sigma", k.naive_tracking_sigma),
-        ] {
-            pos(&format!("reward_constants.{name}"), v)?;
+        for (name, v) in self.reward_constants.numbers() {
+            let key = format!("reward_constants.{name}");
+            if name == "naive_air_time" { non_negative(&key, v)? } else { pos(&key, v)? }
         }
-        non_negative("reward_constants.naive_air_time", k.naive_air_time)?;
         for (table, w) in
             [("locomotion_rewards", &self.locomotion_rewards), ("manipulation_rewards", &self.manipulation_rewards)]
         {
@@ -147,7 +143,42 @@ impl TaskConfig {
                 return Err(format!("{table}.weights.{term} must be a finite number, got {v}"));
             }
         }
+        for (table, w, terms) in [
+            ("locomotion_rewards", &self.locomotion_rewards, self.locomotion_terms_in_force()),
+            ("manipulation_rewards", &self.manipulation_rewards, self.manipulation_terms_in_force()),
+        ] {
+            if let Some(name) = w.weights.keys().find(|n| !terms.iter().any(|t| t.name == n.as_str())) {
+                let known: Vec<_> = terms.iter().map(|t| t.name).collect();
+                return Err(format!("{table}.weights.{name}: no such reward term here; known: {}", known.join(", ")));
+            }
+        }
         Ok(())
+    }
+
+    /// Every locomotion term (for this balance variant) with its weight and constant in force.
+    pub fn locomotion_terms_in_force(&self) -> Vec<TermInForce> {
+        rewards::in_force(
+            rewards::locomotion_terms(self.balance),
+            &self.locomotion_rewards.weights,
+            &self.reward_constants,
+        )
+    }
+
+    /// Every manipulation & base-command term with its weight and constant in force.
+    pub fn manipulation_terms_in_force(&self) -> Vec<TermInForce> {
+        rewards::in_force(rewards::manipulation_terms(), &self.manipulation_rewards.weights, &self.reward_constants)
+    }
+
+    /// Writes every term's weight in force into the weight tables, so that a run's resolved
+    /// config names them all (and keeps them should a default change); overrides of unknown
+    /// names stay for building the task to refuse.
+    pub fn resolve_reward_weights(&mut self) {
+        for t in self.locomotion_terms_in_force() {
+            self.locomotion_rewards.weights.insert(t.name.to_string(), t.weight);
+        }
+        for t in self.manipulation_terms_in_force() {
+            self.manipulation_rewards.weights.insert(t.name.to_string(), t.weight);
+        }
     }
 
     /// The same task to watch a policy in (scenes, play, eval): no observation noise, every

@@ -297,8 +297,16 @@ struct LocoEnv {
     rng: EnvRng,
     manipulation_leg: Option<usize>,
     legs: LegStates,
+    /// The base command in force (what the policy sees and is scored on).
     command: [f32; 3],
+    /// Seconds since the last draw.
     command_timer: f32,
+    /// Where the ramp of `command_ramp_seconds` starts and ends (unused without one; a
+    /// checkpoint from before the key has neither).
+    #[serde(default)]
+    command_from: [f32; 3],
+    #[serde(default)]
+    command_target: [f32; 3],
     scripted: Option<ScriptedLeg>,
     history: History<NUM_JOINTS>,
     /// Fixed by [`LocomotionTask::fix_episodes`]: every episode's manipulation leg (None: four
@@ -361,6 +369,8 @@ impl LocomotionTask {
                 legs: [true; NUM_LEGS],
                 command: [0.0; 3],
                 command_timer: 0.0,
+                command_from: [0.0; 3],
+                command_target: [0.0; 3],
                 scripted: None,
                 history: History::new(sim.state(i)),
                 fixed: None,
@@ -560,10 +570,23 @@ impl Scored<NUM_JOINTS> for LocoEnv {
     fn after_step(&mut self, _: &RobotState, cfg: &TaskConfig, _: &[LegKinematics; NUM_LEGS], dt: f32) {
         self.command_timer += dt;
         if self.command_timer >= cfg.command_resample_seconds {
-            self.command = loco_command(self, cfg);
-            self.command_timer = 0.0;
+            draw_command(self, cfg, self.command);
+        } else if cfg.command_ramp_seconds > 0.0 {
+            let u = (self.command_timer / cfg.command_ramp_seconds).min(1.0);
+            let (from, to) = (self.command_from, self.command_target);
+            self.command = std::array::from_fn(|k| from[k] + (to[k] - from[k]) * u);
         }
     }
+}
+
+/// Draws env `e`'s next base command; with `command_ramp_seconds` > 0 the command in force
+/// starts at `from` and reaches the new one after that many seconds (a departure from the
+/// paper's step change: most falls left in stage 1 came within 2 s after one).
+fn draw_command(e: &mut LocoEnv, cfg: &TaskConfig, from: [f32; 3]) {
+    e.command_target = loco_command(e, cfg);
+    e.command_from = from;
+    e.command_timer = 0.0;
+    e.command = if cfg.command_ramp_seconds > 0.0 { from } else { e.command_target };
 }
 
 fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig) -> [f32; 3] {
@@ -593,8 +616,7 @@ fn begin_loco_episode(
         None => sample_manipulation_leg(&mut e.rng, schedule.p_all_locomotion(cfg.p_all_locomotion)),
     };
     e.legs = leg_states(e.manipulation_leg);
-    e.command = loco_command(e, cfg);
-    e.command_timer = 0.0;
+    draw_command(e, cfg, [0.0; 3]);
     e.scripted = e.manipulation_leg.map(|l| {
         let leg = ScriptedLegModel { kin: &kin[l], limits: soft_limits[l] };
         let q = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];

@@ -60,6 +60,27 @@ pub struct RewardConstants {
     pub locomotion_legs_only: bool,
 }
 
+impl RewardConstants {
+    /// The numeric constants by key.
+    pub fn numbers(&self) -> [(&'static str, f32); 8] {
+        [
+            ("sigma1", self.sigma1),
+            ("sigma2", self.sigma2),
+            ("sigma_g", self.sigma_g),
+            ("sigma_a", self.sigma_a),
+            ("slip_lin_vel", self.slip_lin_vel),
+            ("slip_ang_vel", self.slip_ang_vel),
+            ("naive_tracking_sigma", self.naive_tracking_sigma),
+            ("naive_air_time", self.naive_air_time),
+        ]
+    }
+
+    /// The numeric constant `key`.
+    pub fn value(&self, key: &str) -> Option<f32> {
+        self.numbers().into_iter().find(|(k, _)| *k == key).map(|(_, v)| v)
+    }
+}
+
 impl Default for RewardConstants {
     fn default() -> Self {
         Self {
@@ -435,23 +456,49 @@ pub struct Term {
     pub f: TermFn,
     /// A task term (command or goal tracking), which the curriculum's shaping scale leaves alone.
     pub task: bool,
+    /// Where the default weight comes from (`alam rewards` shows it).
+    pub source: &'static str,
+    /// The [`RewardConstants`] key of the σ or threshold the term uses, if any.
+    pub constant: Option<&'static str>,
 }
 
+/// Sources of the default weights.
+const TABLE2: &str = "Table 2";
+const TABLE3: &str = "Table 3";
+const OURS: &str = "ours (not in the paper)";
+const SECTION_321: &str = "§3.2.1";
+const SECTION_322: &str = "§3.2.2";
+const FT_NET: &str = "FT-net's terms, weight ours";
+const LEGGED_GYM: &str = "legged_gym";
+const W25: &str = "Table 2's −8e-4 (Table 3 prints −1)";
+
 const fn t(name: &'static str, weight: f32, f: TermFn) -> Term {
-    Term { name, weight, f, task: false }
+    Term { name, weight, f, task: false, source: TABLE2, constant: None }
 }
 
 /// A task term (see [`Term::task`]).
 const fn task(name: &'static str, weight: f32, f: TermFn) -> Term {
-    Term { name, weight, f, task: true }
+    Term { name, weight, f, task: true, source: TABLE2, constant: None }
+}
+
+impl Term {
+    /// The same term with its default weight from `source`.
+    const fn from(self, source: &'static str) -> Self {
+        Self { source, ..self }
+    }
+
+    /// The same term, using the constant `key` of [`RewardConstants`].
+    const fn with(self, key: &'static str) -> Self {
+        Self { constant: Some(key), ..self }
+    }
 }
 
 /// Table 2's task and auxiliary rows, shared by the CoF, CoP and VHIP variants.
 const LOCOMOTION_COMMON: &[Term] = &[
-    task("lin_vel_xy_tracking", 1.0, lin_vel_xy_tracking),
-    task("yaw_rate_tracking", 1.0, yaw_rate_tracking),
-    task("cof_vel_tracking", 1.0, cof_vel_tracking),
-    t("orientation", 1.0, orientation),
+    task("lin_vel_xy_tracking", 1.0, lin_vel_xy_tracking).with("sigma1"),
+    task("yaw_rate_tracking", 1.0, yaw_rate_tracking).with("sigma1"),
+    task("cof_vel_tracking", 1.0, cof_vel_tracking).with("sigma1"),
+    t("orientation", 1.0, orientation).with("sigma2"),
     t("lin_vel_z", -1.0, lin_vel_z),
     t("ang_vel_xy", -0.05, ang_vel_xy),
     t("joint_acc", -8e-4, locomotion_joint_acc),
@@ -460,37 +507,42 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("action_rate", -0.04, action_rate),
     t("action_smoothness", -0.04, action_smoothness),
     t("soft_contact", -2e-3, soft_contact),
-    t("feet_slip", -0.12, feet_slip),
+    t("feet_slip", -0.12, feet_slip).with("slip_lin_vel"),
     t("collision", -1.0, collision),
     t("joint_limits", -1.0, locomotion_joint_limits),
     // Not in Table 2 (weight 0: the paper's set); legged_gym's stepping reward, on request.
-    t("feet_air_time", 0.0, naive_feet_air_time),
+    t("feet_air_time", 0.0, naive_feet_air_time).from(LEGGED_GYM).with("naive_air_time"),
     // Not in Table 2 (weight 0: the paper's set); configs/default.toml sets −1.
-    t("manipulation_foot_contact", 0.0, manipulation_foot_contact),
+    t("manipulation_foot_contact", 0.0, manipulation_foot_contact).from(OURS),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).
-const BALANCE_COF: &[Term] = &[t("gravitational_moment", 0.5, gravitational_moment), t("feet_area", 0.2, feet_area)];
+const BALANCE_COF: &[Term] = &[
+    t("gravitational_moment", 0.5, gravitational_moment).from(SECTION_321).with("sigma_g"),
+    t("feet_area", 0.2, feet_area).from(SECTION_322).with("sigma_a"),
+];
 /// ALaM_cop: CoP as pivot.
-const BALANCE_COP: &[Term] =
-    &[t("gravitational_moment", 0.5, gravitational_moment_cop), t("feet_area", 0.2, feet_area)];
+const BALANCE_COP: &[Term] = &[
+    t("gravitational_moment", 0.5, gravitational_moment_cop).from(SECTION_321).with("sigma_g"),
+    t("feet_area", 0.2, feet_area).from(SECTION_322).with("sigma_a"),
+];
 /// FT-net's balance terms; weights are ours (the paper gives none).
 const BALANCE_VHIP: &[Term] = &[
-    t("vhip_angle", -1.0, vhip_angle),
-    t("vhip_angle_acc", -1e-4, vhip_angle_acc),
-    t("support_edge_distance", -1.0, support_edge_distance),
+    t("vhip_angle", -1.0, vhip_angle).from(FT_NET),
+    t("vhip_angle_acc", -1e-4, vhip_angle_acc).from(FT_NET),
+    t("support_edge_distance", -1.0, support_edge_distance).from(FT_NET),
 ];
 /// legged_gym's default Go1/A1 locomotion rewards.
 const NAIVE: &[Term] = &[
-    task("tracking_lin_vel", 1.0, naive_lin_vel_tracking),
-    task("tracking_ang_vel", 0.5, naive_ang_vel_tracking),
-    t("lin_vel_z", -2.0, lin_vel_z),
-    t("ang_vel_xy", -0.05, ang_vel_xy),
-    t("torques", -1e-5, naive_torques),
-    t("dof_acc", -2.5e-7, naive_dof_acc),
-    t("feet_air_time", 1.0, naive_feet_air_time),
-    t("collision", -1.0, collision),
-    t("action_rate", -0.01, naive_action_rate),
+    task("tracking_lin_vel", 1.0, naive_lin_vel_tracking).from(LEGGED_GYM).with("naive_tracking_sigma"),
+    task("tracking_ang_vel", 0.5, naive_ang_vel_tracking).from(LEGGED_GYM).with("naive_tracking_sigma"),
+    t("lin_vel_z", -2.0, lin_vel_z).from(LEGGED_GYM),
+    t("ang_vel_xy", -0.05, ang_vel_xy).from(LEGGED_GYM),
+    t("torques", -1e-5, naive_torques).from(LEGGED_GYM),
+    t("dof_acc", -2.5e-7, naive_dof_acc).from(LEGGED_GYM),
+    t("feet_air_time", 1.0, naive_feet_air_time).from(LEGGED_GYM).with("naive_air_time"),
+    t("collision", -1.0, collision).from(LEGGED_GYM),
+    t("action_rate", -0.01, naive_action_rate).from(LEGGED_GYM),
 ];
 
 /// Table 3 (w16..w25, w_Ĝ = 5), except w25.
@@ -501,17 +553,17 @@ const NAIVE: &[Term] = &[
 /// (150 iterations at reward 0). The printed value is one config line away:
 /// `[task.manipulation_rewards.weights] joint_acc = -1.0`.
 const MANIPULATION: &[Term] = &[
-    task("goal_tracking", 1.0, goal_tracking),
-    task("projected_goal_tracking", 5.0, projected_goal_tracking),
-    t("action", -0.04, action_magnitude),
-    t("action_rate", -0.04, action_rate),
-    t("action_smoothness", -0.04, action_smoothness),
-    t("base_lin_acc", -0.01, base_lin_acc),
-    t("base_ang_acc", -5e-6, base_ang_acc),
-    t("collision", -1.0, collision),
-    t("joint_limits", -8e-4, joint_limits),
-    t("joint_vel", -8e-2, joint_vel),
-    t("joint_acc", -8e-4, all_joint_acc),
+    task("goal_tracking", 1.0, goal_tracking).from(TABLE3).with("sigma1"),
+    task("projected_goal_tracking", 5.0, projected_goal_tracking).from(TABLE3).with("sigma1"),
+    t("action", -0.04, action_magnitude).from(TABLE3),
+    t("action_rate", -0.04, action_rate).from(TABLE3),
+    t("action_smoothness", -0.04, action_smoothness).from(TABLE3),
+    t("base_lin_acc", -0.01, base_lin_acc).from(TABLE3),
+    t("base_ang_acc", -5e-6, base_ang_acc).from(TABLE3),
+    t("collision", -1.0, collision).from(TABLE3),
+    t("joint_limits", -8e-4, joint_limits).from(TABLE3),
+    t("joint_vel", -8e-2, joint_vel).from(TABLE3),
+    t("joint_acc", -8e-4, all_joint_acc).from(W25),
 ];
 
 /// The locomotion terms for a balance variant.
@@ -535,6 +587,40 @@ pub fn manipulation_terms() -> Vec<Term> {
 pub struct RewardWeights {
     /// Weight overrides by term name; terms not named keep their default.
     pub weights: BTreeMap<String, f32>,
+}
+
+/// One term of a policy's reward with the weight and constant a config puts in force
+/// (`alam rewards`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TermInForce {
+    /// Config key and log name.
+    pub name: &'static str,
+    /// The weight in force.
+    pub weight: f32,
+    /// The term's default weight.
+    pub default_weight: f32,
+    /// Where the default weight comes from.
+    pub source: &'static str,
+    /// A task term, which the curriculum's shaping scale leaves alone.
+    pub task: bool,
+    /// The σ or threshold the term uses: its `reward_constants` key and value in force.
+    pub constant: Option<(&'static str, f32)>,
+}
+
+/// `terms` with `overrides` applied (names not among them are ignored here; building the
+/// task refuses them) and the constants of `k`.
+pub fn in_force(terms: Vec<Term>, overrides: &BTreeMap<String, f32>, k: &RewardConstants) -> Vec<TermInForce> {
+    terms
+        .into_iter()
+        .map(|t| TermInForce {
+            name: t.name,
+            weight: overrides.get(t.name).copied().unwrap_or(t.weight),
+            default_weight: t.weight,
+            source: t.source,
+            task: t.task,
+            constant: t.constant.map(|key| (key, k.value(key).expect("a term's constant is a RewardConstants key"))),
+        })
+        .collect()
 }
 
 /// How the weighted terms combine into the step's reward.

@@ -127,6 +127,42 @@ fn the_scripted_leg_moves_while_the_policy_holds_still() {
 }
 
 #[test]
+fn a_command_ramp_moves_the_base_command_linearly_to_each_new_draw() {
+    let (ramp, resample) = (0.4, 1.0);
+    let cfg = TaskConfig {
+        p_all_locomotion: 1.0,
+        command_ramp_seconds: ramp,
+        command_resample_seconds: resample,
+        ..quiet_config()
+    };
+    let dt = cfg.policy_dt();
+    let c = &cfg.commands;
+    let width = [c.lin_vel_x[1] - c.lin_vel_x[0], c.lin_vel_y[1] - c.lin_vel_y[0], c.yaw_rate[1] - c.yaw_rate[0]];
+    let mut task = LocomotionTask::new(model(), cfg, 2, 7, Some(1)).unwrap();
+    let mut seen = vec![task.command(0)];
+    for _ in 0..(1.5 / dt).round() as usize {
+        task.step(&[0.0; 24]);
+        seen.push(task.command(0));
+    }
+    assert_eq!(seen[0], [0.0; 3], "an episode's command starts from rest");
+    for (k, w) in seen.windows(2).enumerate() {
+        for j in 0..3 {
+            let step = (w[1][j] - w[0][j]).abs();
+            assert!(step <= width[j] * dt / ramp * 1.001, "step {k}, component {j}: moved {step} in one step");
+        }
+    }
+    let at = |t: f32| seen[(t / dt).round() as usize];
+    assert_ne!(at(0.2), at(0.6), "halfway up the ramp");
+    assert_eq!(at(0.5), at(0.9), "held once the ramp is done");
+    assert_ne!(at(0.9), at(1.5), "a new draw after {resample} s, reached by ramp again");
+    assert!(at(0.9).iter().any(|x| x.abs() > 0.05), "the draw is not zero: {:?}", at(0.9));
+
+    let cfg = TaskConfig { p_all_locomotion: 1.0, ..quiet_config() };
+    let task = LocomotionTask::new(model(), cfg, 2, 7, Some(1)).unwrap();
+    assert_eq!(task.command(0), at(0.9), "without a ramp the same draw is in force at once");
+}
+
+#[test]
 fn a_nan_action_is_an_env_fault_that_never_reaches_the_policy() {
     let mut task = LocomotionTask::new(model(), quiet_config(), 3, 1, Some(1)).unwrap();
     let mut actions = vec![0.0; 36];
@@ -261,6 +297,32 @@ fn config_selects_baselines_with_one_line_and_rejects_unknown_keys() {
     let cfg: TaskConfig = toml::from_str("[locomotion_rewards.weights]\nno_such_term = 1.0").unwrap();
     let err = LocomotionTask::new(model(), cfg, 1, 0, Some(1)).err().unwrap().to_string();
     assert!(err.contains("no_such_term"), "{err}");
+}
+
+#[test]
+fn resolving_the_weights_names_every_term_in_force_and_unknown_names_are_refused() {
+    let mut cfg: TaskConfig = toml::from_str("[locomotion_rewards.weights]\nfeet_slip = -0.5").unwrap();
+    cfg.resolve_reward_weights();
+    let names = |t: Vec<alam_task::rewards::TermInForce>| t.into_iter().map(|t| t.name.to_string()).collect::<Vec<_>>();
+    let loco: Vec<String> = cfg.locomotion_rewards.weights.keys().cloned().collect();
+    let mut expected = names(cfg.locomotion_terms_in_force());
+    expected.sort();
+    assert_eq!(loco, expected);
+    assert_eq!(cfg.manipulation_rewards.weights.len(), cfg.manipulation_terms_in_force().len());
+    assert_eq!(cfg.locomotion_rewards.weights["feet_slip"], -0.5);
+    assert_eq!(cfg.locomotion_rewards.weights["orientation"], 1.0);
+    let slip = cfg.locomotion_terms_in_force().into_iter().find(|t| t.name == "feet_slip").unwrap();
+    assert_eq!((slip.weight, slip.default_weight, slip.source), (-0.5, -0.12, "Table 2"));
+    // Resolved, the same task: the same rewards.
+    let before: TaskConfig = toml::from_str("[locomotion_rewards.weights]\nfeet_slip = -0.5").unwrap();
+    let reward = |c: TaskConfig| {
+        let mut task = LocomotionTask::new(model(), TaskConfig { p_all_locomotion: 0.0, ..c }, 2, 3, Some(1)).unwrap();
+        task.step(&[0.1; 24]).reward.clone()
+    };
+    assert_eq!(reward(before), reward(cfg));
+    let cfg: TaskConfig = toml::from_str("[manipulation_rewards.weights]\nno_such_term = 1.0").unwrap();
+    let err = cfg.validate().unwrap_err();
+    assert!(err.contains("manipulation_rewards.weights.no_such_term") && err.contains("goal_tracking"), "{err}");
 }
 
 #[test]

@@ -360,8 +360,8 @@ fn leg_selection_picks_the_nearest_hip_and_holds_inside_the_hysteresis_band() {
 fn the_three_ways_to_combine_terms() {
     // Two terms: +0.3 (a task term) and −0.5 (penalty-like), weighted.
     let terms = vec![
-        rewards::Term { name: "p", weight: 0.3, f: |_| 1.0, task: true },
-        rewards::Term { name: "n", weight: -0.5, f: |_| 1.0, task: false },
+        rewards::Term { name: "p", weight: 0.3, f: |_| 1.0, task: true, source: "test", constant: None },
+        rewards::Term { name: "n", weight: -0.5, f: |_| 1.0, task: false, source: "test", constant: None },
     ];
     let s = known_state();
     let k = RewardConstants::default();

@@ -181,8 +181,12 @@ pub fn read_toml<T>(path: &Path, parse: impl Fn(&str, &str) -> Result<T, ConfigE
 
 impl TrainConfig {
     /// Parses and validates a TOML config; `origin` names it in errors.
+    /// Every reward term's weight in force is written into the weight tables (see
+    /// [`TaskConfig::resolve_reward_weights`]).
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        parse_checked(text, origin, Self::validate)
+        let mut cfg: Self = parse_checked(text, origin, Self::validate)?;
+        cfg.task.resolve_reward_weights();
+        Ok(cfg)
     }
 
     /// Reads a config file.
