@@ -134,7 +134,11 @@ impl TaskConfig {
         }
         for (name, v) in self.reward_constants.numbers() {
             let key = format!("reward_constants.{name}");
-            if name == "naive_air_time" { non_negative(&key, v)? } else { pos(&key, v)? }
+            if name == "naive_air_time" || name == "base_height_target" {
+                non_negative(&key, v)?
+            } else {
+                pos(&key, v)?
+            }
         }
         for (table, w) in
             [("locomotion_rewards", &self.locomotion_rewards), ("manipulation_rewards", &self.manipulation_rewards)]

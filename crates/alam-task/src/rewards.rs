@@ -50,6 +50,8 @@ pub struct RewardConstants {
     pub naive_tracking_sigma: f32,
     /// legged_gym's feet air-time target, s.
     pub naive_air_time: f32,
+    /// Trunk height below which the `base_height` term (ours) counts, m.
+    pub base_height_target: f32,
     /// Kernel of Table 2's three tracking terms: "abs", exp(−|e|/σ1) as the paper writes them,
     /// or "squared", legged_gym's exp(−e²/σ1), whose pull is stronger far from the command.
     pub tracking_kernel: TrackingKernel,
@@ -62,7 +64,7 @@ pub struct RewardConstants {
 
 impl RewardConstants {
     /// The numeric constants by key.
-    pub fn numbers(&self) -> [(&'static str, f32); 8] {
+    pub fn numbers(&self) -> [(&'static str, f32); 9] {
         [
             ("sigma1", self.sigma1),
             ("sigma2", self.sigma2),
@@ -72,6 +74,7 @@ impl RewardConstants {
             ("slip_ang_vel", self.slip_ang_vel),
             ("naive_tracking_sigma", self.naive_tracking_sigma),
             ("naive_air_time", self.naive_air_time),
+            ("base_height_target", self.base_height_target),
         ]
     }
 
@@ -92,6 +95,7 @@ impl Default for RewardConstants {
             slip_ang_vel: 3.0,
             naive_tracking_sigma: 0.25,
             naive_air_time: 0.5,
+            base_height_target: 0.28,
             tracking_kernel: TrackingKernel::Abs,
             locomotion_legs_only: true,
         }
@@ -246,6 +250,13 @@ pub fn orientation(r: &RewardInput) -> f32 {
 /// Vertical base velocity v_z² (a penalty).
 pub fn lin_vel_z(r: &RewardInput) -> f32 {
     r.state.base_lin_vel.z.powi(2)
+}
+
+/// How far the trunk is below `base_height_target`, m, 0 above it (a penalty; ours, a
+/// one-sided form of legged_gym's `base_height`): the stage-1 policies that fall most stand
+/// lowest, a thigh's touch away from the ground (`experiments/stage1/default-seeds`).
+pub fn base_height(r: &RewardInput) -> f32 {
+    (r.k.base_height_target - r.state.base_position.z).max(0.0)
 }
 
 /// Roll and pitch rates ‖θ̇_roll,pitch‖² (a penalty).
@@ -514,6 +525,8 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("feet_air_time", 0.0, naive_feet_air_time).from(LEGGED_GYM).with("naive_air_time"),
     // Not in Table 2 (weight 0: the paper's set); configs/default.toml sets −1.
     t("manipulation_foot_contact", 0.0, manipulation_foot_contact).from(OURS),
+    // Not in Table 2 (weight 0: the paper's set).
+    t("base_height", 0.0, base_height).from(OURS).with("base_height_target"),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).

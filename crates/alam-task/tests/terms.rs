@@ -224,6 +224,10 @@ fn every_locomotion_term_at_a_known_input() {
     assert_eq!(rewards::feet_slip(&r), 2.0);
     assert_eq!(rewards::collision(&r), 2.0);
     assert_eq!(rewards::joint_limits(&r), 2.0);
+    // The trunk at 0.3 m is above the 0.28 m target; at 0.2 m it is 8 cm below.
+    assert_eq!(rewards::base_height(&r), 0.0);
+    let low = RobotState { base_position: v(0.0, 0.0, 0.2), ..s.clone() };
+    assert_close!(rewards::base_height(&input(&low, legs, &k)), 0.08);
     // Balance: CoF of FR, FL, RL; M_g = m·g·‖CoM_xy − CoF‖.
     let cof = centroid_of_feet(&s.foot_pos_world, &legs).unwrap();
     let d = (s.com_world.xy() - cof).norm();

@@ -59,6 +59,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.reward_constants.slip_ang_vel", Positive),
     ("task.reward_constants.naive_tracking_sigma", Positive),
     ("task.reward_constants.naive_air_time", NonNegative),
+    ("task.reward_constants.base_height_target", NonNegative),
     ("task.locomotion_rewards.weights.*", Finite),
     ("task.manipulation_rewards.weights.*", Finite),
     ("*.envs", Count),
