@@ -34,6 +34,7 @@ struct PolicyRewards {
     terms: Vec<TermInForce>,
 }
 
+/// Prints both policies' reward terms for the chosen config (table or JSON).
 pub fn run(a: RewardsArgs) -> anyhow::Result<()> {
     let cfg = match (&a.config, &a.run) {
         (Some(path), _) => TrainConfig::load(path)?,

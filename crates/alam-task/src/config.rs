@@ -175,7 +175,7 @@ impl TaskConfig {
 
     /// Writes every term's weight in force into the weight tables, so that a run's resolved
     /// config names them all (and keeps them should a default change); overrides of unknown
-    /// names stay for building the task to refuse.
+    /// names are left as they are ([`Self::validate`] refuses them).
     pub fn resolve_reward_weights(&mut self) {
         for t in self.locomotion_terms_in_force() {
             self.locomotion_rewards.weights.insert(t.name.to_string(), t.weight);

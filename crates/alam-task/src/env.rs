@@ -580,8 +580,8 @@ impl Scored<NUM_JOINTS> for LocoEnv {
 }
 
 /// Draws env `e`'s next base command; with `command_ramp_seconds` > 0 the command in force
-/// starts at `from` and reaches the new one after that many seconds (a departure from the
-/// paper's step change: most falls left in stage 1 came within 2 s after one).
+/// starts at `from` and reaches the new one after that many seconds (0: the paper's step
+/// change; `experiments/stage1/command-ramp`).
 fn draw_command(e: &mut LocoEnv, cfg: &TaskConfig, from: [f32; 3]) {
     e.command_target = loco_command(e, cfg);
     e.command_from = from;
