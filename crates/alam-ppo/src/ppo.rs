@@ -282,6 +282,15 @@ impl Ppo {
         to_vec(self.model().log_std.val().exp())
     }
 
+    /// Lowers every action std above `max_std` to it (the others and the optimiser state
+    /// stay): the projection step of an annealed exploration noise.
+    pub fn cap_action_std(&mut self, max_std: f32) {
+        let mut model = self.model.take().expect("the model is only absent inside an optimiser step");
+        let cap = max_std.ln();
+        model.log_std = model.log_std.map(|t| t.clamp_max(cap).detach().require_grad());
+        self.model = Some(model);
+    }
+
     fn privileged_tensor(&self, data: &[f32], rows: usize, device: &Device) -> Option<Tensor<2>> {
         (self.privileged > 0 && self.model().encoder.is_some())
             .then(|| tensor2(data.to_vec(), rows, self.privileged, device))

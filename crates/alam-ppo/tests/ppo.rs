@@ -92,6 +92,35 @@ fn resume_is_exact() {
 /// Measured: from −1208 to −227 (mean of the last three iterations) in 40 iterations of
 /// 64 × 200 steps, 26 s on 2 cores.
 #[test]
+fn a_capped_action_std_stays_a_trained_parameter() {
+    let mut env = Pendulum::new(8, 3);
+    let cfg = PpoConfig { network: NetworkConfig { init_std: 0.5, ..small(16).network }, ..small(16) };
+    let mut runner = Runner::new(&env, cfg, true, 3, device());
+    runner.ppo.cap_action_std(0.2);
+    let capped = runner.ppo.action_std();
+    assert!(capped.iter().all(|s| (s - 0.2).abs() < 1e-6), "{capped:?}");
+    runner.ppo.cap_action_std(0.3);
+    assert_eq!(runner.ppo.action_std(), capped, "a cap above the std leaves it");
+    runner.iterate(&mut env);
+    let after = runner.ppo.action_std();
+    assert!(after.iter().zip(&capped).all(|(a, c)| a != c), "the update no longer moves the std: {after:?}");
+
+    // A cap above the std changes nothing, not even the next updates' bits.
+    let trained = |cap: Option<f32>| {
+        let mut env = Pendulum::new(8, 3);
+        let mut runner = Runner::new(&env, small(16), true, 3, device());
+        for _ in 0..2 {
+            if let Some(c) = cap {
+                runner.ppo.cap_action_std(c);
+            }
+            runner.iterate(&mut env);
+        }
+        weights(&runner)
+    };
+    assert_eq!(trained(Some(10.0)), trained(None));
+}
+
+#[test]
 fn ppo_learns_the_pendulum_swing_up() {
     let mut env = Pendulum::new(64, 7);
     let cfg = PpoConfig {

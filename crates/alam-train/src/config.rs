@@ -56,11 +56,53 @@ pub struct PpoStageConfig {
     pub normalize_observations: bool,
     /// PPO and network settings.
     pub ppo: PpoConfig,
+    /// An annealed ceiling on the action std (ours; absent: rsl_rl's freely learned std).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub std_anneal: Option<StdAnneal>,
 }
 
 impl Default for PpoStageConfig {
     fn default() -> Self {
-        Self { envs: 4096, iterations: 2000, save_every: 100, normalize_observations: true, ppo: PpoConfig::default() }
+        Self {
+            envs: 4096,
+            iterations: 2000,
+            save_every: 100,
+            normalize_observations: true,
+            ppo: PpoConfig::default(),
+            std_anneal: None,
+        }
+    }
+}
+
+impl PpoStageConfig {
+    /// The ceiling on the action std at a fraction of the stage, if any.
+    pub fn std_ceiling(&self, progress: f32) -> Option<f32> {
+        self.std_anneal.as_ref().and_then(|a| a.ceiling(self.ppo.network.init_std, progress))
+    }
+}
+
+/// A ceiling on the action std: none before `ramp` (fractions of the stage), then falling
+/// geometrically from the initial std to `final_std` over it, and `final_std` after. The
+/// policy's mean, which eval and deployment run, becomes the behaviour it trained, not one it
+/// only met among noisy actions. Below the ceiling the std is learned as usual.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StdAnneal {
+    /// Start and end of the fall, as fractions of the stage's iterations.
+    pub ramp: [f32; 2],
+    /// The ceiling from the end of the ramp on.
+    pub final_std: f32,
+}
+
+impl StdAnneal {
+    /// The ceiling at `progress` (none before the ramp), starting from `init_std`.
+    pub fn ceiling(&self, init_std: f32, progress: f32) -> Option<f32> {
+        let [a, b] = self.ramp;
+        if progress < a {
+            return None;
+        }
+        let t = if progress >= b { 1.0 } else { (progress - a) / (b - a) };
+        Some((init_std.ln() + t * (self.final_std.ln() - init_std.ln())).exp())
     }
 }
 
@@ -295,5 +337,33 @@ fn validate_ppo_stage(stage: &str, s: &PpoStageConfig) -> Result<(), String> {
     if n.encoder_hidden.contains(&0) {
         return Err(format!("{} must be sizes ≥ 1, got {:?}", key("network.encoder_hidden"), n.encoder_hidden));
     }
-    positive(&key("network.init_std"), n.init_std)
+    positive(&key("network.init_std"), n.init_std)?;
+    if let Some(a) = &s.std_anneal {
+        let [lo, hi] = a.ramp;
+        if !(0.0..=1.0).contains(&lo) || !(0.0..=1.0).contains(&hi) || lo > hi {
+            return Err(format!(
+                "{stage}.std_anneal.ramp must be [start, end] with 0 ≤ start ≤ end ≤ 1, got [{lo}, {hi}]"
+            ));
+        }
+        positive(&format!("{stage}.std_anneal.final_std"), a.final_std)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::StdAnneal;
+
+    #[test]
+    fn the_std_ceiling_falls_geometrically_over_its_ramp_and_stays() {
+        let a = StdAnneal { ramp: [0.5, 0.9], final_std: 0.1 };
+        let at = |p: f32| a.ceiling(0.4, p);
+        assert_eq!((at(0.0), at(0.49)), (None, None), "no ceiling before the ramp");
+        let near = |p: f32, want: f32| (at(p).unwrap() - want).abs() < 1e-6;
+        assert!(near(0.5, 0.4) && near(0.7, 0.2), "half way: the geometric mean, got {:?}", at(0.7));
+        assert!(near(0.9, 0.1) && near(1.0, 0.1));
+        let step = StdAnneal { ramp: [0.8, 0.8], final_std: 0.2 };
+        assert_eq!(step.ceiling(0.5, 0.79), None);
+        assert!((step.ceiling(0.5, 0.8).unwrap() - 0.2).abs() < 1e-6);
+    }
 }

@@ -448,6 +448,9 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
     let policy_dt = ctx.cfg.task.policy_dt() as f64;
     while runner.iteration < total {
         let schedule = env.set_progress(progress(runner.iteration));
+        if let Some(ceiling) = s.std_ceiling(progress(runner.iteration)) {
+            runner.ppo.cap_action_std(ceiling);
+        }
         let st = runner.iterate(&mut env);
         let ep = env.take_stats();
         windows.add(&ep.ended);

@@ -83,6 +83,8 @@ const RULES: &[(&str, Rule)] = &[
     ("locomotion.ppo.network.latent", Count),
     ("manipulation.ppo.network.latent", Any),
     ("*.ppo.network.init_std", Positive),
+    ("*.std_anneal.ramp", RangeProbability),
+    ("*.std_anneal.final_std", Positive),
     ("adaptation.envs", Count),
     ("adaptation.iterations", Count),
     ("adaptation.steps_per_iteration", Count),

@@ -10,6 +10,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use alam_ppo::Runner;
 use alam_task::ObsLayout;
+use alam_train::config::StdAnneal;
 use alam_train::run::ENV_STATE;
 use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome, train};
 
@@ -71,7 +72,9 @@ fn outputs(run: &RunDir, stage: Stage) -> Vec<f32> {
 
 #[test]
 fn resume_from_a_checkpoint_equals_the_uninterrupted_run_that_never_checkpoints() {
-    let cfg = smoke();
+    let mut cfg = smoke();
+    // The std ceiling in force from the locomotion stage's checkpoint on.
+    cfg.locomotion.std_anneal = Some(StdAnneal { ramp: [0.3, 0.7], final_std: 0.2 });
     let model = Arc::new(alam_robot::RobotModel::go1());
 
     // No periodic checkpoint at all: checkpoints must neither rebuild nor disturb the envs.
@@ -133,4 +136,30 @@ fn locomotion_on_one_thread_equals_locomotion_on_two() {
     let stage = Stage::Locomotion;
     assert_eq!(outputs(&runs[0], stage), outputs(&runs[1], stage), "weights");
     assert_eq!(text(&runs[0], stage, "state.json"), text(&runs[1], stage, "state.json"), "state");
+}
+
+#[test]
+fn the_std_ceiling_brings_the_action_std_down_to_its_final_value() {
+    let model = Arc::new(alam_robot::RobotModel::go1());
+    let final_std = |anneal: Option<StdAnneal>| {
+        let mut cfg = smoke();
+        cfg.locomotion.std_anneal = anneal;
+        let run = run_dir(&format!("anneal-{}", cfg.locomotion.std_anneal.is_some()));
+        run.prepare_fresh(&cfg, false).unwrap();
+        let opts = TrainOptions {
+            run: run.clone(),
+            threads: Some(2),
+            only: Some((Stage::Locomotion, run.path.clone())),
+            stop: Arc::default(),
+        };
+        assert_eq!(train(model.clone(), &cfg, &opts, &mut Quiet).unwrap(), TrainOutcome::Finished);
+        let runner =
+            Runner::from_checkpoint(&run.final_checkpoint(Stage::Locomotion), 1, Device::flex().autodiff()).unwrap();
+        runner.ppo.action_std()
+    };
+    let free = final_std(None);
+    let capped = final_std(Some(StdAnneal { ramp: [0.0, 0.5], final_std: 0.05 }));
+    // The last update may move the std a little past the ceiling set before it.
+    assert!(capped.iter().all(|&s| s <= 0.05 * 1.1), "{capped:?}");
+    assert!(free.iter().all(|&s| s > 0.2), "without the ceiling the std stays near its initial value: {free:?}");
 }
