@@ -1,5 +1,5 @@
-//! The learner: masked actions get exactly zero gradient, resume is exact, and PPO learns the
-//! Pendulum swing-up.
+//! The learner: masked actions get exactly zero gradient, resume is exact, a capped action std
+//! stays trained, and PPO learns the Pendulum swing-up.
 
 use alam_ppo::fused::{Matmul, with_matmul};
 use alam_ppo::modules::NetworkConfig;
@@ -89,8 +89,6 @@ fn resume_is_exact() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Measured: from −1208 to −227 (mean of the last three iterations) in 40 iterations of
-/// 64 × 200 steps, 26 s on 2 cores.
 #[test]
 fn a_capped_action_std_stays_a_trained_parameter() {
     let mut env = Pendulum::new(8, 3);
@@ -120,6 +118,8 @@ fn a_capped_action_std_stays_a_trained_parameter() {
     assert_eq!(trained(Some(10.0)), trained(None));
 }
 
+/// Measured: from −1208 to −227 (mean of the last three iterations) in 40 iterations of
+/// 64 × 200 steps, 26 s on 2 cores.
 #[test]
 fn ppo_learns_the_pendulum_swing_up() {
     let mut env = Pendulum::new(64, 7);
