@@ -645,6 +645,8 @@ struct ManipEnv {
     /// The locomotion policy's last action (masked), for its observation.
     loco_action: [f32; NUM_JOINTS],
     history: History<MANIPULATION_ACTIONS>,
+    /// The manipulation foot's distance to the goal after the last step, m (`goal_progress`).
+    goal_distance: f32,
 }
 
 /// Every env's state of a [`ManipulationTask`] (see [`LocomotionSnapshot`]).
@@ -709,6 +711,7 @@ impl ManipulationTask {
                 manip_target: [0.0; 3],
                 loco_action: [0.0; NUM_JOINTS],
                 history: History::new(sim.state(i)),
+                goal_distance: 0.0,
             })
             .collect();
         let n_terms = rewards.len();
@@ -783,6 +786,7 @@ impl ManipulationTask {
         e.selector.reset();
         let s = self.sim.state(i);
         update_leg(e, s, &self.kinematics);
+        e.goal_distance = goal_distance(e, s);
     }
 
     /// Moves env `i`'s goal (world frame) without restarting the leg choice: a goal moving
@@ -791,7 +795,9 @@ impl ManipulationTask {
         let e = &mut self.envs[i];
         e.goal_world = goal;
         e.fixed_goal = true;
-        update_leg(e, self.sim.state(i), &self.kinematics);
+        let s = self.sim.state(i);
+        update_leg(e, s, &self.kinematics);
+        e.goal_distance = goal_distance(e, s);
     }
 
     /// With `on`, every env's base command is zero whatever a_cmd asks (§4.2: standing).
@@ -917,7 +923,8 @@ impl Scored<MANIPULATION_ACTIONS> for ManipEnv {
     ) -> (&mut History<MANIPULATION_ACTIONS>, [f32; 3], LegStates, Option<GoalInput>) {
         let (goal, projected) = goal_in_base(self, s, kin);
         let foot = s.foot_pos_base[self.manipulation_leg];
-        (&mut self.history, self.command, self.legs, Some(GoalInput { goal, projected, foot }))
+        let prev_distance = self.goal_distance;
+        (&mut self.history, self.command, self.legs, Some(GoalInput { goal, projected, foot, prev_distance }))
     }
 
     fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32) {
@@ -927,7 +934,13 @@ impl Scored<MANIPULATION_ACTIONS> for ManipEnv {
             self.goal_timer = 0.0;
         }
         update_leg(self, s, kin);
+        self.goal_distance = goal_distance(self, s);
     }
+}
+
+/// The manipulation foot's distance to the goal, m.
+fn goal_distance(e: &ManipEnv, s: &RobotState) -> f32 {
+    (s.foot_pos_world[e.manipulation_leg] - e.goal_world).norm()
 }
 
 fn goal_in_base(e: &ManipEnv, s: &RobotState, kin: &[LegKinematics; NUM_LEGS]) -> (Vector3<f32>, Vector3<f32>) {
@@ -960,6 +973,7 @@ fn begin_manip_episode(e: &mut ManipEnv, s: &RobotState, cfg: &TaskConfig, kin: 
     update_leg(e, s, kin);
     e.command = [0.0; 3];
     e.history = History::new(s);
+    e.goal_distance = goal_distance(e, s);
 }
 
 /// The CoF's xy in the world frame (for eval and logs).

@@ -60,6 +60,11 @@ pub struct RewardConstants {
     /// not the locomotion policy's doing (§3.2.3). `false` is the paper's text (every joint
     /// and foot).
     pub locomotion_legs_only: bool,
+    /// Table 3's per-joint penalties (‖q̇‖, ‖q̈‖, joint limits) count the manipulation leg's
+    /// joints only, the ones a_man drives: the locomotion legs' motion is the frozen locomotion
+    /// policy's answer to the base command, and charging it to the manipulation policy makes
+    /// walking to a goal cost more than the goal terms pay. `false` is the paper's text (all 12).
+    pub manipulation_leg_only: bool,
 }
 
 impl RewardConstants {
@@ -98,6 +103,7 @@ impl Default for RewardConstants {
             base_height_target: 0.28,
             tracking_kernel: TrackingKernel::Abs,
             locomotion_legs_only: true,
+            manipulation_leg_only: false,
         }
     }
 }
@@ -165,6 +171,9 @@ pub struct GoalInput {
     pub projected: Vector3<f32>,
     /// Manipulation foot r̂_B.
     pub foot: Vector3<f32>,
+    /// ‖G_B − r̂_B‖ one policy step earlier (the current distance on the first step of a goal
+    /// or a leg), m.
+    pub prev_distance: f32,
 }
 
 /// A term: unweighted value of one env's step.
@@ -183,6 +192,12 @@ fn locomotion_joint(r: &RewardInput, j: usize) -> bool {
 /// Whether foot `l` counts in a Table 2 penalty (as [`locomotion_joint`]).
 fn locomotion_foot(r: &RewardInput, l: usize) -> bool {
     r.legs[l] || !r.k.locomotion_legs_only
+}
+
+/// Whether joint `j` counts in a Table 3 per-joint penalty: the manipulation leg's joint, or
+/// any joint when `manipulation_leg_only` is off.
+fn manipulation_joint(r: &RewardInput, j: usize) -> bool {
+    !r.legs[j / 3] || !r.k.manipulation_leg_only
 }
 
 /// Joint acceleration q̈ = (q̇ − q̇_prev) / dt.
@@ -324,9 +339,9 @@ pub fn manipulation_foot_contact(r: &RewardInput) -> f32 {
     if r.manipulation_foot_lifted && touching { 1.0 } else { 0.0 }
 }
 
-/// Number of joints beyond their soft limits (Table 3: every joint).
+/// Number of joints beyond their soft limits (Table 3; see [`RewardConstants::manipulation_leg_only`]).
 pub fn joint_limits(r: &RewardInput) -> f32 {
-    r.state.joint_beyond_soft_limit.iter().filter(|&&v| v).count() as f32
+    (0..NUM_JOINTS).filter(|&j| r.state.joint_beyond_soft_limit[j] && manipulation_joint(r, j)).count() as f32
 }
 
 /// Number of the locomotion legs' joints beyond their soft limits (Table 2).
@@ -446,14 +461,22 @@ pub fn base_ang_acc(r: &RewardInput) -> f32 {
     ((r.state.base_ang_vel - r.prev_base_vel.1) / r.dt).norm_squared()
 }
 
-/// ‖q̇‖ of all joints.
+/// ‖q̇‖ (Table 3; see [`RewardConstants::manipulation_leg_only`]).
 pub fn joint_vel(r: &RewardInput) -> f32 {
-    norm(&r.state.qd)
+    (0..NUM_JOINTS).filter(|&j| manipulation_joint(r, j)).map(|j| r.state.qd[j].powi(2)).sum::<f32>().sqrt()
 }
 
-/// ‖q̈‖ of all joints.
-pub fn all_joint_acc(r: &RewardInput) -> f32 {
-    (0..NUM_JOINTS).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
+/// ‖q̈‖ (Table 3; see [`RewardConstants::manipulation_leg_only`]).
+pub fn joint_acc_norm(r: &RewardInput) -> f32 {
+    (0..NUM_JOINTS).filter(|&j| manipulation_joint(r, j)).map(|j| joint_acc(r, j).powi(2)).sum::<f32>().sqrt()
+}
+
+/// The manipulation foot's approach to the goal, m/s: (d_prev − d)/dt with d = ‖G_B − r̂_B‖
+/// (ours, not in Table 3). A potential-based shaping term: over an episode it sums to the
+/// distance closed, so it cannot be farmed, and it pays for walking toward a goal at any
+/// distance, where exp(−d/σ1) is flat (3e-4 at 2 m).
+pub fn goal_progress(r: &RewardInput) -> f32 {
+    r.goal.map_or(0.0, |g| (g.prev_distance - (g.goal - g.foot).norm()) / r.dt)
 }
 
 /// A named term with its default weight.
@@ -576,7 +599,8 @@ const MANIPULATION: &[Term] = &[
     t("collision", -1.0, collision).from(TABLE3),
     t("joint_limits", -8e-4, joint_limits).from(TABLE3),
     t("joint_vel", -8e-2, joint_vel).from(TABLE3),
-    t("joint_acc", -8e-4, all_joint_acc).from(W25),
+    t("joint_acc", -8e-4, joint_acc_norm).from(W25),
+    task("goal_progress", 0.0, goal_progress).from(OURS),
 ];
 
 /// The locomotion terms for a balance variant.

@@ -262,6 +262,33 @@ fn the_manipulation_task_selects_the_nearest_leg_and_observes_the_projected_goal
 }
 
 #[test]
+fn goal_progress_sums_to_the_distance_the_foot_closed() {
+    let mut cfg = quiet_config();
+    cfg.manipulation_rewards.weights.insert("goal_progress".into(), 1.0);
+    cfg.reward_constants.manipulation_leg_only = true;
+    let mut task = ManipulationTask::new(model(), cfg, 1, 4, Some(1)).unwrap();
+    let goal = Vector3::new(0.45, -0.2, 0.15);
+    task.set_goal(0, goal);
+    assert_eq!(task.manipulation_leg(0), 0);
+    let foot_distance = |t: &ManipulationTask| (t.sim().state(0).foot_pos_world[0] - goal).norm();
+    let d0 = foot_distance(&task);
+    let k = task.term_names().iter().position(|n| *n == "goal_progress").unwrap();
+    let mut loco_obs = vec![0.0; ObsLayout::locomotion().size()];
+    // The FR leg swings forward and up (hip, thigh, calf deltas), the base command stays zero.
+    let a_mc = [0.0, -0.6, 0.4, 0.0, 0.0, 0.0];
+    let mut sum = 0.0;
+    for _ in 0..40 {
+        task.command(&a_mc, &mut loco_obs);
+        let out = task.step(&[0.0; 12]);
+        assert!(!out.done[0]);
+        sum += out.terms[k];
+    }
+    let closed = d0 - foot_distance(&task);
+    assert!(closed.abs() > 0.02, "the foot moved: {closed}");
+    assert!((sum - closed).abs() < 1e-4, "Σ goal_progress·dt {sum} vs distance closed {closed}");
+}
+
+#[test]
 fn a_forced_zero_base_command_overrides_a_cmd_and_a_moved_goal_keeps_its_leg() {
     let mut task = ManipulationTask::new(model(), quiet_config(), 1, 4, Some(1)).unwrap();
     let loco = ObsLayout::locomotion();

@@ -271,7 +271,8 @@ fn every_manipulation_term_at_a_known_input() {
     let a1 = [0.0; 6];
     let a2 = [0.1; 6];
     let prev_qd = [0.0; 12];
-    let goal = GoalInput { goal: v(1.0, 0.5, 0.0), projected: v(0.4, 0.1, 0.0), foot: v(0.3, 0.1, -0.1) };
+    let goal =
+        GoalInput { goal: v(1.0, 0.5, 0.0), projected: v(0.4, 0.1, 0.0), foot: v(0.3, 0.1, -0.1), prev_distance: 0.9 };
     let r = RewardInput {
         prev_qd: &prev_qd,
         prev_base_vel: (v(0.4, -0.1, 0.05), v(0.2, -0.1, 0.3)),
@@ -290,7 +291,9 @@ fn every_manipulation_term_at_a_known_input() {
     assert_eq!(rewards::collision(&r), 2.0);
     assert_eq!(rewards::joint_limits(&r), 2.0);
     assert_close!(rewards::joint_vel(&r), (0..12).map(|j| (0.1 * j as f32).powi(2)).sum::<f32>().sqrt());
-    assert_close!(rewards::all_joint_acc(&r), (0..12).map(|j| (0.1 * j as f32 / 0.02).powi(2)).sum::<f32>().sqrt());
+    assert_close!(rewards::joint_acc_norm(&r), (0..12).map(|j| (0.1 * j as f32 / 0.02).powi(2)).sum::<f32>().sqrt());
+    // ‖G_B − r̂_B‖ = ‖(0.7, 0.4, 0.1)‖ = 0.8124: 0.0876 m closer than a step ago, 0.02 s.
+    assert_close!(rewards::goal_progress(&r), (0.9 - (goal.goal - goal.foot).norm()) / 0.02);
     // The whole set: weighted, dt-scaled, summed, one value per term.
     let set =
         RewardSet::new(rewards::manipulation_terms(), &Default::default(), Some(0.02), Combine::Sum, "x").unwrap();
@@ -386,6 +389,26 @@ fn the_three_ways_to_combine_terms() {
     assert_close!(out[1], -0.05);
     assert_eq!(out[0], 0.3);
     assert_close!(shaped.total, 0.25);
+}
+
+#[test]
+fn manipulation_joint_penalties_count_the_manipulation_leg_only_when_asked() {
+    // FR (leg 0) is the manipulation leg; joints 0 and 4 (FR hip, FL thigh) beyond their limits.
+    let s = known_state();
+    let legs = leg_states(Some(0));
+    let all = RewardConstants::default();
+    let only = RewardConstants { manipulation_leg_only: true, ..RewardConstants::default() };
+    let prev_qd = [0.0; 12];
+    let (r_all, r_only) = (
+        RewardInput { prev_qd: &prev_qd, ..input(&s, legs, &all) },
+        RewardInput { prev_qd: &prev_qd, ..input(&s, legs, &only) },
+    );
+    let fr = |f: fn(usize) -> f32| (0..3).map(|j| f(j).powi(2)).sum::<f32>().sqrt();
+    assert_close!(rewards::joint_vel(&r_only), fr(|j| 0.1 * j as f32));
+    assert_close!(rewards::joint_acc_norm(&r_only), fr(|j| 0.1 * j as f32 / 0.02));
+    assert_eq!(rewards::joint_limits(&r_only), 1.0);
+    assert_eq!(rewards::joint_limits(&r_all), 2.0, "the paper's reading counts every joint");
+    assert!(rewards::joint_vel(&r_all) > rewards::joint_vel(&r_only));
 }
 
 #[test]
