@@ -55,6 +55,9 @@ pub struct StepOutput {
     pub episode_steps: Vec<u32>,
     /// The plain sum of the weighted terms was negative (what a clip at zero removes).
     pub negative_sum: Vec<bool>,
+    /// The manipulation foot's distance to the goal after the step, m (NaN without a goal:
+    /// the locomotion task, a faulted env).
+    pub goal_distance: Vec<f32>,
 }
 
 impl StepOutput {
@@ -68,6 +71,7 @@ impl StepOutput {
             manipulation_leg: vec![None; n],
             episode_steps: vec![0; n],
             negative_sum: vec![false; n],
+            goal_distance: vec![f32::NAN; n],
         }
     }
 }
@@ -238,15 +242,17 @@ fn score_envs<const A: usize, E: Scored<A>>(
 ) {
     let dt = cfg.policy_dt();
     let n_terms = rewards.len();
-    let StepOutput { reward, done, timeout, fell, terms, manipulation_leg, episode_steps, negative_sum } = out;
+    let StepOutput { reward, done, timeout, fell, terms, manipulation_leg, episode_steps, negative_sum, goal_distance } =
+        out;
     sim.install(|| {
         envs.par_iter_mut()
             .zip(reward.par_iter_mut())
             .zip(terms.par_chunks_mut(n_terms))
             .zip(done.par_iter_mut().zip(timeout.par_iter_mut()).zip(fell.par_iter_mut()))
-            .zip(manipulation_leg.par_iter_mut().zip(episode_steps.par_iter_mut()).zip(negative_sum.par_iter_mut()))
+            .zip(manipulation_leg.par_iter_mut().zip(episode_steps.par_iter_mut()))
+            .zip(negative_sum.par_iter_mut().zip(goal_distance.par_iter_mut()))
             .enumerate()
-            .for_each(|(i, ((((e, r), term_out), ((d, to), f)), ((manip, len), neg)))| {
+            .for_each(|(i, (((((e, r), term_out), ((d, to), f)), (manip, len)), (neg, dist)))| {
                 let s = sim.state(i);
                 let outcome = sim.env(i).outcome;
                 *d = outcome.is_done();
@@ -254,6 +260,7 @@ fn score_envs<const A: usize, E: Scored<A>>(
                 *f = outcome == Outcome::Fall;
                 *len = sim.env(i).step;
                 *neg = false;
+                *dist = f32::NAN;
                 if outcome == Outcome::Fault {
                     // Nothing of a faulted state reaches a reward or a policy.
                     *r = 0.0;
@@ -263,6 +270,9 @@ fn score_envs<const A: usize, E: Scored<A>>(
                 let manipulation_foot_lifted = e.manipulation_foot_lifted();
                 let (history, command, legs, goal) = e.parts(s, kin);
                 *manip = legs.iter().position(|&l| !l);
+                if let Some(g) = &goal {
+                    *dist = (g.goal - g.foot).norm();
+                }
                 let first_contact = history.touchdowns(s, dt);
                 let input = RewardInput {
                     state: s,

@@ -37,6 +37,8 @@ pub struct EpisodeStats {
     pub negative_sum_steps: u64,
     /// Every episode that ended, in order.
     pub ended: Vec<EndedEpisode>,
+    /// Sum over env steps with a goal of the foot's distance to it, m, and their count.
+    pub goal_distance: (f64, u64),
 }
 
 /// One ended episode, for the balance logs.
@@ -72,6 +74,9 @@ impl EpisodeStats {
         self.falls += out.fell.iter().filter(|&&f| f).count() as u64;
         self.timeouts += out.timeout.iter().filter(|&&t| t).count() as u64;
         self.negative_sum_steps += out.negative_sum.iter().filter(|&&c| c).count() as u64;
+        for d in out.goal_distance.iter().filter(|d| d.is_finite()) {
+            self.goal_distance = (self.goal_distance.0 + *d as f64, self.goal_distance.1 + 1);
+        }
         for i in (0..n).filter(|&i| out.done[i]) {
             let leg = out.manipulation_leg[i];
             self.ended.push(EndedEpisode { leg, fell: out.fell[i], steps: out.episode_steps[i] });
@@ -92,6 +97,12 @@ impl EpisodeStats {
     /// Mean weighted value per env step of each term.
     pub fn term_means(&self) -> Vec<f64> {
         self.term_sums.iter().map(|s| s / self.steps.max(1) as f64).collect()
+    }
+
+    /// Mean distance of the manipulation foot to its goal over the steps (None without goals).
+    pub fn mean_goal_distance(&self) -> Option<f64> {
+        let (sum, n) = self.goal_distance;
+        (n > 0).then(|| sum / n as f64)
     }
 
     /// Falls per ended episode (None if none ended).

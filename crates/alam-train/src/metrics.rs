@@ -60,6 +60,7 @@ pub fn ppo_record(
         "three_leg": three_leg_record(windows, ep, policy_dt),
         "four_leg": leg_record(&windows.four_leg, ep.ended.iter().filter(|e| e.four_leg()).count(), policy_dt),
         "negative_sum_share": ep.negative_sum_share(),
+        "goal_distance_m": ep.mean_goal_distance(),
         "reach_scale": schedule.map(|c| c.reach),
         "shaping_scale": schedule.map(|c| c.shaping),
         "terms": terms,
@@ -104,6 +105,7 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
         "inference_seconds",
         "update_seconds",
         "negative_sum_share",
+        "goal_distance_m",
         "reach_scale",
         "shaping_scale",
     ];

@@ -460,10 +460,11 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
         let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
         let busy = st.rollout_seconds + st.update_seconds;
         let line = format!(
-            "{} {it}/{total} · reward/step {:+.3e} · ep len {} · falls 3-leg {} [{}] 4-leg {} · <0 {:.0}% · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
+            "{} {it}/{total} · reward/step {:+.3e} · ep len {}{} · falls 3-leg {} [{}] 4-leg {} · <0 {:.0}% · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
             stage.name(),
             st.mean_step_reward,
             st.mean_episode_length.map_or("–".into(), |l| format!("{l:.0}")),
+            ep.mean_goal_distance().map_or(String::new(), |d| format!(" · foot–goal {d:.2} m")),
             percent(windows.three_leg.fall_rate()),
             windows.by_leg.iter().map(|w| percent(w.fall_rate())).collect::<Vec<_>>().join(" "),
             percent(windows.four_leg.fall_rate()),
