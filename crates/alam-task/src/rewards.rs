@@ -62,8 +62,8 @@ pub struct RewardConstants {
     pub locomotion_legs_only: bool,
     /// Table 3's per-joint penalties (‖q̇‖, ‖q̈‖, joint limits) count the manipulation leg's
     /// joints only, the ones a_man drives: the locomotion legs' motion is the frozen locomotion
-    /// policy's answer to the base command, and charging it to the manipulation policy makes
-    /// walking to a goal cost more than the goal terms pay. `false` is the paper's text (all 12).
+    /// policy's answer to the base command, and counting it charges every step walked toward a
+    /// goal to the manipulation policy. `false` is the paper's text (all 12).
     pub manipulation_leg_only: bool,
 }
 
