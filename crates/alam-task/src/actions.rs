@@ -53,11 +53,14 @@ pub struct CommandRanges {
     pub lin_vel_y: [f32; 2],
     /// Yaw rate, rad/s.
     pub yaw_rate: [f32; 2],
+    /// Share of stage 1's command draws that are zero: standing still, the command §4.2's
+    /// experiment holds (ours; 0: every command uniform over the ranges, as the paper says).
+    pub zero_probability: f32,
 }
 
 impl Default for CommandRanges {
     fn default() -> Self {
-        Self { lin_vel_x: [-1.0, 1.0], lin_vel_y: [-0.6, 0.6], yaw_rate: [-1.0, 1.0] }
+        Self { lin_vel_x: [-1.0, 1.0], lin_vel_y: [-0.6, 0.6], yaw_rate: [-1.0, 1.0], zero_probability: 0.0 }
     }
 }
 

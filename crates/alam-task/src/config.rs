@@ -122,8 +122,10 @@ impl TaskConfig {
             range(&format!("commands.{k}"), r)?;
         }
         non_negative("obs_noise", self.obs_noise)?;
-        if !(0.0..=1.0).contains(&self.p_all_locomotion) {
-            return Err(format!("p_all_locomotion must be in [0, 1], got {}", self.p_all_locomotion));
+        for (k, p) in [("p_all_locomotion", self.p_all_locomotion), ("commands.zero_probability", c.zero_probability)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{k} must be in [0, 1], got {p}"));
+            }
         }
         non_negative("leg_hysteresis", self.leg_hysteresis)?;
         self.scripted_leg.validate()?;

@@ -601,6 +601,10 @@ fn draw_command(e: &mut LocoEnv, cfg: &TaskConfig, from: [f32; 3]) {
 
 fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig) -> [f32; 3] {
     let c = &cfg.commands;
+    // No extra draw at the paper's 0, so its random streams stay as they were.
+    if c.zero_probability > 0.0 && rng.random::<f32>() < c.zero_probability {
+        return [0.0; 3];
+    }
     let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
     [u(c.lin_vel_x), u(c.lin_vel_y), u(c.yaw_rate)]
 }

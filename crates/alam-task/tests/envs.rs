@@ -163,6 +163,32 @@ fn a_command_ramp_moves_the_base_command_linearly_to_each_new_draw() {
 }
 
 #[test]
+fn a_share_of_the_command_draws_is_zero_when_asked() {
+    let zeros = |p: f32| {
+        let mut cfg = TaskConfig { command_resample_seconds: 0.1, ..quiet_config() };
+        cfg.commands.zero_probability = p;
+        let mut task = LocomotionTask::new(model(), cfg, 8, 3, Some(1)).unwrap();
+        let mut zero = 0;
+        for step in 0..200 {
+            task.step(&[0.0; 96]);
+            // One draw per env every 5 steps (0.1 s).
+            if step % 5 == 4 {
+                zero += (0..8).filter(|&i| task.command(i) == [0.0; 3]).count();
+            }
+        }
+        zero as f32 / (40.0 * 8.0)
+    };
+    assert_eq!(zeros(0.0), 0.0);
+    assert_eq!(zeros(1.0), 1.0);
+    let share = zeros(0.3);
+    assert!((0.2..0.4).contains(&share), "{share} of 320 draws zero, asked 0.3");
+    let mut cfg = quiet_config();
+    cfg.commands.zero_probability = 1.5;
+    let err = LocomotionTask::new(model(), cfg, 1, 3, Some(1)).err().expect("refused").to_string();
+    assert!(err.contains("commands.zero_probability"), "{err}");
+}
+
+#[test]
 fn a_nan_action_is_an_env_fault_that_never_reaches_the_policy() {
     let mut task = LocomotionTask::new(model(), quiet_config(), 3, 1, Some(1)).unwrap();
     let mut actions = vec![0.0; 36];

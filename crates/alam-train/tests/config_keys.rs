@@ -38,6 +38,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.commands.lin_vel_x", Range),
     ("task.commands.lin_vel_y", Range),
     ("task.commands.yaw_rate", Range),
+    ("task.commands.zero_probability", Probability),
     ("task.scripted_leg.move_seconds", RangePositive),
     ("task.scripted_leg.reach_fraction", UnitOpen),
     ("task.scripted_leg.min_z", Finite),
