@@ -97,12 +97,9 @@ pub struct StdAnneal {
 impl StdAnneal {
     /// The ceiling at `progress` (none before the ramp), starting from `init_std`.
     pub fn ceiling(&self, init_std: f32, progress: f32) -> Option<f32> {
-        let [a, b] = self.ramp;
-        if progress < a {
-            return None;
-        }
-        let t = if progress >= b { 1.0 } else { (progress - a) / (b - a) };
-        Some((init_std.ln() + t * (self.final_std.ln() - init_std.ln())).exp())
+        // Geometric: the curriculum's linear ramp of log std.
+        (progress >= self.ramp[0])
+            .then(|| alam_task::curriculum::ramp(self.ramp, init_std.ln(), self.final_std.ln(), progress).exp())
     }
 }
 
