@@ -65,7 +65,6 @@ impl Schedule {
 }
 
 /// `start` up to the ramp [a, b], linear through it, `end` after it.
-/// Linear from `start` (at or before progress `a`) to `end` (at or after `b`).
 pub fn ramp([a, b]: [f32; 2], start: f32, end: f32, progress: f32) -> f32 {
     let t = if progress >= b {
         1.0
