@@ -46,7 +46,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Export a run's policies (ONNX, safetensors) with the metadata a robot needs (policy.json).
     ExportWeights(export::ExportArgs),
-    /// Training curves of a run from its train.mcap files (stage 1's fall rate by leg state).
+    /// Training curves of a run from its train.mcap files (stage 1's fall rate by leg state,
+    /// stage 3's tracking error against env-steps).
     Report {
         /// The run folder.
         #[arg(long, value_name = "DIR")]
@@ -67,23 +68,47 @@ enum Command {
     },
 }
 
-/// `alam report`: stage 1's fall-rate curve from the run's logs.
+/// `alam report`: stage 1's fall-rate curve and stage 3's tracking curve from the run's logs.
 fn report(run: &std::path::Path, out: Option<PathBuf>) -> anyhow::Result<()> {
     let dir = alam_train::RunDir::new(run.to_path_buf());
     anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
-    let points = alam_eval::curves::locomotion_falls(&dir)?;
+    let falls = alam_eval::curves::locomotion_falls(&dir)?;
+    let tracking = alam_eval::curves::tracking_curve(&dir)?;
+    anyhow::ensure!(
+        !falls.is_empty() || !tracking.is_empty(),
+        "--run {}: no /train/locomotion or /train/manipulation/checkpoint_eval records in its train.mcap files",
+        run.display()
+    );
     let out = out.unwrap_or_else(|| run.join("report"));
     std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("--out {}: {e}", out.display()))?;
-    let last = points.last().expect("at least one point");
-    let pct = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
-    println!(
-        "stage 1, iteration {} ({:.1}M env-steps): falls, last 256 episodes: three legs {}, four legs {}",
-        last.iteration,
-        last.env_steps as f64 / 1e6,
-        pct(last.three_leg),
-        pct(last.four_leg)
-    );
-    for f in alam_eval::curves::write_report(&points, &out)? {
+    let mut files = Vec::new();
+    if let Some(last) = falls.last() {
+        let pct = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
+        println!(
+            "stage 1, iteration {} ({:.1}M env-steps): falls, last 256 episodes: three legs {}, four legs {}",
+            last.iteration,
+            last.env_steps as f64 / 1e6,
+            pct(last.three_leg),
+            pct(last.four_leg)
+        );
+        files.extend(alam_eval::curves::write_report(&falls, &out)?);
+    }
+    for p in &tracking {
+        let cm = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
+        println!(
+            "stage 3, iteration {} ({:.1}M env-steps): tracking error over {} goals: mean {}, median {}, falls {}",
+            p.iteration,
+            p.env_steps as f64 / 1e6,
+            p.goals,
+            cm(p.mean_error_m),
+            cm(p.median_error_m),
+            p.falls
+        );
+    }
+    if !tracking.is_empty() {
+        files.extend(alam_eval::curves::write_tracking_report(&tracking, &out)?);
+    }
+    for f in files {
         println!("wrote {}", f.display());
     }
     Ok(())

@@ -31,6 +31,8 @@ struct PolicyRewards {
     scale: f32,
     /// What the curriculum does to the non-task terms.
     shaping: String,
+    /// Which joints and feet the joint and foot terms count.
+    joints: String,
     terms: Vec<TermInForce>,
 }
 
@@ -52,6 +54,11 @@ pub fn run(a: RewardsArgs) -> anyhow::Result<()> {
             combine: describe(t.locomotion_combine()),
             scale: scale(t),
             shaping: shaping(t),
+            joints: if t.reward_constants.locomotion_legs_only {
+                "joint and foot terms count the locomotion legs only (reward_constants.locomotion_legs_only)".into()
+            } else {
+                "joint and foot terms count all four legs".into()
+            },
             terms: t.locomotion_terms_in_force(),
         },
         PolicyRewards {
@@ -59,6 +66,11 @@ pub fn run(a: RewardsArgs) -> anyhow::Result<()> {
             combine: describe(t.manipulation_combine()),
             scale: scale(t),
             shaping: "none".into(),
+            joints: if t.reward_constants.manipulation_leg_only {
+                "joint_vel, joint_acc, joint_limits count the manipulation leg's joints only (reward_constants.manipulation_leg_only)".into()
+            } else {
+                "joint_vel, joint_acc, joint_limits count all 12 joints".into()
+            },
             terms: t.manipulation_terms_in_force(),
         },
     ];
@@ -68,6 +80,7 @@ pub fn run(a: RewardsArgs) -> anyhow::Result<()> {
     }
     for p in &policies {
         println!("{}: {}; each term × {}; shaping: {}", p.policy, p.combine, p.scale, p.shaping);
+        println!("  {}", p.joints);
         println!("  {:<26} {:>9} {:>9}  {:<5} {:<26} default from", "term", "weight", "default", "task", "constant");
         for term in &p.terms {
             let constant = term.constant.map_or(String::new(), |(k, v)| format!("{k} = {v}"));

@@ -3,10 +3,13 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use alam_eval::{EvalSetup, TrainedPolicy};
 use alam_robot::RobotModel;
-use alam_train::{IterationReport, Progress, RunDir, Stage, TrainConfig, TrainOptions, TrainOutcome};
+use alam_task::TaskConfig;
+use alam_train::{IterationReport, Progress, RunDir, SavedCheckpoint, Stage, TrainConfig, TrainOptions, TrainOutcome};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::Value;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -40,6 +43,15 @@ pub struct TrainArgs {
 /// indicatif bars: one per stage, summary lines above (plain lines when stderr is no terminal).
 struct Bars {
     bar: Option<ProgressBar>,
+    curve: Option<Curve>,
+}
+
+/// The tracking eval of stage 3's checkpoints.
+struct Curve {
+    run: PathBuf,
+    model: Arc<RobotModel>,
+    task: TaskConfig,
+    goals: usize,
 }
 
 impl Bars {
@@ -74,6 +86,34 @@ impl Progress for Bars {
     }
     fn message(&mut self, text: &str) {
         self.println(text);
+    }
+    fn checkpoint(&mut self, saved: &SavedCheckpoint) -> Option<Value> {
+        let c = self.curve.as_ref()?;
+        let (loco, adapt) = saved.runs_on?;
+        // On the training pool (threads: None), with nominal envs: the eval draws nothing from
+        // training's random streams, so the run trains the same with or without it.
+        let setup = EvalSetup::nominal(c.model.clone(), c.task.clone(), None);
+        let policy = TrainedPolicy::at_checkpoints(&c.run, loco, adapt, saved.dir);
+        match alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals) {
+            Ok(record) => {
+                let cm = |k: &str| record[k].as_f64().map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
+                let text = format!(
+                    "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}",
+                    saved.stage.name(),
+                    saved.iteration,
+                    c.goals,
+                    cm("mean_error_m"),
+                    cm("median_error_m"),
+                    record["falls"]
+                );
+                self.println(&text);
+                Some(record)
+            }
+            Err(e) => {
+                self.println(&format!("warning: tracking eval of {}: {e}", saved.dir.display()));
+                None
+            }
+        }
     }
 }
 
@@ -137,7 +177,10 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
-    let outcome = alam_train::train(Arc::new(model), &cfg, &opts, &mut Bars { bar: None })?;
+    let model = Arc::new(model);
+    let goals = cfg.log.tracking_curve_goals;
+    let curve = (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.task.clone(), goals });
+    let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),
         TrainOutcome::Interrupted { stage, iteration } => eprintln!(

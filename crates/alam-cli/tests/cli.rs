@@ -147,6 +147,7 @@ fn rewards_shows_every_term_in_force_with_its_source() {
     assert_eq!(term(1, "joint_acc")["source"], "Table 2's −8e-4 (Table 3 prints −1)");
     assert_eq!(v[1]["terms"].as_array().unwrap().len(), 12, "Table 3's eleven terms and goal_progress");
     assert_eq!(term(1, "goal_progress")["source"], "ours (not in the paper)");
+    assert!(v[1]["joints"].as_str().unwrap().contains("manipulation leg's joints only"), "{}", v[1]["joints"]);
     let naive = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/naive.toml");
     let text =
         String::from_utf8_lossy(&alam(&["rewards", "--config", &naive.display().to_string()]).stdout).to_string();

@@ -82,6 +82,19 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     assert_eq!(counts["/train/locomotion"].2, 6, "{counts:?}");
     assert_eq!(counts["/train/adaptation"].2, 4);
     assert_eq!(counts["/train/manipulation"].2, 4);
+    // Each stage-3 checkpoint (iterations 2 and 4) gets a short tracking eval: the sample-efficiency curve.
+    let evals = &json["/train/manipulation/checkpoint_eval"];
+    assert_eq!(evals.iter().map(|r| r["iteration"].as_u64().unwrap()).collect::<Vec<_>>(), [2, 4], "{evals:?}");
+    assert_eq!(evals[1]["env_steps"].as_u64(), Some(4 * 32 * 16), "{}", evals[1]);
+    assert_eq!(evals[1]["goals"].as_u64(), Some(4));
+    let falls = evals[1]["falls"].as_u64().unwrap();
+    assert!(falls == 4 || evals[1]["mean_error_m"].as_f64().unwrap() > 0.0, "{}", evals[1]);
+    let out = alam(&["report", "--run", out_dir.to_str().unwrap()]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("stage 3, iteration 4"), "{out:?}");
+    for f in ["locomotion_falls.png", "tracking_curve.png", "tracking_curve.csv"] {
+        assert!(out_dir.join("report").join(f).is_file(), "{f}");
+    }
     assert_eq!(counts["/train/locomotion"].1, "jsonschema");
     assert_eq!(counts["/log"].0, "foxglove.Log");
     assert_eq!(counts["/tf"].0, "foxglove.FrameTransforms");
@@ -427,7 +440,12 @@ fn without_amx_bf16_is_refused_and_auto_trains_exactly_as_f32() {
     let smoke = std::fs::read_to_string(repo("configs/smoke.toml")).unwrap();
     assert_eq!(smoke.matches("matmul = \"auto\"").count(), 2, "smoke.toml sets both PPO stages to auto");
     let bf16 = write(&dir, "bf16.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"bf16\""));
-    let f32 = write(&dir, "f32.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"f32\""));
+    // Nor do stage 3's checkpoint evals change what it trains: the f32 run has none.
+    assert!(smoke.contains("tracking_curve_goals = 4"));
+    let f32 = smoke
+        .replace("matmul = \"auto\"", "matmul = \"f32\"")
+        .replace("tracking_curve_goals = 4", "tracking_curve_goals = 0");
+    let f32 = write(&dir, "f32.toml", &f32);
     let refused = dir.join("refused");
     assert_clean_error(
         &alam_without_amx(&["train", "--config", &bf16, "--out", refused.to_str().unwrap()]),
@@ -445,5 +463,8 @@ fn without_amx_bf16_is_refused_and_auto_trains_exactly_as_f32() {
         let read = |name: &str| std::fs::read(run.join("export").join(name)).unwrap();
         [read("locomotion.safetensors"), read("manipulation.safetensors")]
     };
-    assert!(export(&auto) == export(&plain), "auto without AMX trained other weights than f32");
+    assert!(
+        export(&auto) == export(&plain),
+        "auto without AMX (with checkpoint evals) trained other weights than f32 (without)"
+    );
 }

@@ -1,10 +1,15 @@
 //! Training curves from a run's `train.mcap` files (`alam report`): stage 1's fall rate on three
-//! legs and on four against env-steps, as a PNG, and the points as CSV.
+//! legs and on four, and stage 3's sample efficiency (the tracking error of its checkpoints),
+//! against env-steps, as PNGs, and the points as CSV.
 
 use std::path::{Path, PathBuf};
 
 use crate::EvalError;
+use crate::config::TrackingConfig;
+use crate::harness::{EvalSetup, Policy};
+use crate::tracking::{self, TrackingResult};
 use alam_train::RunDir;
+use serde_json::{Value, json};
 
 /// One logged locomotion iteration: env-steps, and the windowed fall rates of three-leg and
 /// four-leg episodes.
@@ -40,13 +45,92 @@ pub fn locomotion_falls(run: &RunDir) -> Result<Vec<FallPoint>, EvalError> {
         }
     }
     points.sort_by_key(|p| p.iteration);
-    if points.is_empty() {
-        return Err(EvalError::Setup(format!(
-            "{}: no /train/locomotion records in its train.mcap files",
-            run.path.display()
-        )));
-    }
     Ok(points)
+}
+
+/// The tracking eval of a stage-3 checkpoint that training logs (issue 18, sample efficiency).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackingPoint {
+    /// Iteration of the checkpoint.
+    pub iteration: u64,
+    /// Env-steps trained so far.
+    pub env_steps: u64,
+    /// Goals evaluated.
+    pub goals: u64,
+    /// Mean error of the goals without a fall, m.
+    pub mean_error_m: Option<f64>,
+    /// Median error, m.
+    pub median_error_m: Option<f64>,
+    /// Goals that ended in a fall.
+    pub falls: u64,
+}
+
+/// The seed of the checkpoint evals' goals (the same goals at every checkpoint).
+const CHECKPOINT_GOALS_SEED: u64 = 7;
+
+/// A short tracking eval (§4.3's protocol on `goals` goals) of a checkpoint's `policy`, as the
+/// record training logs at `/train/manipulation/checkpoint_eval`.
+pub fn checkpoint_tracking(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    goals: usize,
+    batch: usize,
+) -> Result<Value, EvalError> {
+    let cfg = TrackingConfig { goals, seed: CHECKPOINT_GOALS_SEED, ..TrackingConfig::default() };
+    let drawn = alam_task::goals::protocols::tracking(goals, cfg.seed);
+    let r: TrackingResult = tracking::run(setup, policy, &cfg, &drawn, batch, None)?;
+    Ok(json!({
+        "goals": goals,
+        "mean_error_m": r.mean_error_m,
+        "median_error_m": r.median_error_m,
+        "p90_error_m": r.p90_error_m,
+        "falls": r.falls,
+    }))
+}
+
+/// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).
+pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
+    let mut points: Vec<TrackingPoint> = Vec::new();
+    for file in run.log_files() {
+        let records = alam_log::read_json_records(&file, "/train/manipulation/checkpoint_eval")
+            .map_err(|e| EvalError::Read(file.clone(), e.to_string()))?;
+        for r in records {
+            let p = TrackingPoint {
+                iteration: r["iteration"].as_u64().unwrap_or(0),
+                env_steps: r["env_steps"].as_u64().unwrap_or(0),
+                goals: r["goals"].as_u64().unwrap_or(0),
+                mean_error_m: r["mean_error_m"].as_f64(),
+                median_error_m: r["median_error_m"].as_f64(),
+                falls: r["falls"].as_u64().unwrap_or(0),
+            };
+            points.retain(|q| q.iteration != p.iteration);
+            points.push(p);
+        }
+    }
+    points.sort_by_key(|p| p.iteration);
+    Ok(points)
+}
+
+/// Writes `tracking_curve.png` and `tracking_curve.csv` into `out`; returns the files.
+pub fn write_tracking_report(points: &[TrackingPoint], out: &Path) -> Result<Vec<PathBuf>, EvalError> {
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.5}"));
+    let mut csv = String::from("iteration,env_steps,goals,mean_error_m,median_error_m,falls\n");
+    for p in points {
+        csv.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            p.iteration,
+            p.env_steps,
+            p.goals,
+            opt(p.mean_error_m),
+            opt(p.median_error_m),
+            p.falls
+        ));
+    }
+    let csv_path = out.join("tracking_curve.csv");
+    alam_train::run::write_atomically(&csv_path, csv.as_bytes())
+        .map_err(|e| EvalError::Write(csv_path.clone(), e.to_string()))?;
+    let png = crate::figures::tracking_curve(points, out)?;
+    Ok(vec![png, csv_path])
 }
 
 /// Writes `locomotion_falls.png` and `locomotion_falls.csv` into `out`; returns the files.

@@ -359,6 +359,42 @@ pub fn fall_curve(points: &[crate::curves::FallPoint], dir: &Path) -> Result<Pat
     })
 }
 
+/// Stage 3's sample efficiency: the tracking error of its checkpoints (mean and median, log
+/// scale) against env-steps (`alam report`), written as `dir/tracking_curve.png`.
+pub fn tracking_curve(points: &[crate::curves::TrackingPoint], dir: &Path) -> Result<PathBuf, EvalError> {
+    figure(dir, "tracking_curve.png", |root| {
+        let x_max = points.iter().map(|p| p.env_steps as f32 / 1e6).fold(0.0f32, f32::max).max(1e-3);
+        let cm = |v: Option<f64>| v.map(|v| (100.0 * v as f32).max(0.1));
+        let all = points.iter().flat_map(|p| [cm(p.mean_error_m), cm(p.median_error_m)]).flatten();
+        let (lo, hi) = all.fold((f32::INFINITY, 0.0f32), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (lo, hi) = if lo <= hi { (lo * 0.7, hi * 1.4) } else { (0.1, 100.0) };
+        let goals = points.last().map_or(0, |p| p.goals);
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("Stage 3: goal-tracking error of its checkpoints ({goals} goals)"), CAPTION)
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0f32..x_max * 1.02, (lo..hi).log_scale())?;
+        chart.configure_mesh().x_desc("env-steps, millions").y_desc("foot–goal error, cm").draw()?;
+        let series = [("mean", LEG_COLORS[0], true), ("median", LEG_COLORS[1], false)];
+        for (label, c, is_mean) in series {
+            let pts: Vec<(f32, f32)> = points
+                .iter()
+                .filter_map(|p| {
+                    cm(if is_mean { p.mean_error_m } else { p.median_error_m }).map(|v| (p.env_steps as f32 / 1e6, v))
+                })
+                .collect();
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        Ok(())
+    })
+}
+
 /// Writes every figure of the experiments in `results` into `dir`; returns the files.
 pub fn write_all(results: &crate::Results, dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let mut files = Vec::new();

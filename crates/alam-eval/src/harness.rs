@@ -118,6 +118,9 @@ pub trait Policy {
 /// the locomotion policy running on ẑ (no privileged inputs).
 pub struct TrainedPolicy {
     run: RunDir,
+    /// The locomotion, adaptation and manipulation checkpoints to run instead of the run's
+    /// final ones (a stage-3 checkpoint during training).
+    checkpoints: Option<[PathBuf; 3]>,
 }
 
 impl TrainedPolicy {
@@ -129,7 +132,7 @@ impl TrainedPolicy {
         if !dir.exists() {
             return Err(EvalError::Setup(format!("--run {}: not a run folder (no config.toml)", run.display())));
         }
-        let policy = Self { run: dir };
+        let policy = Self { run: dir, checkpoints: None };
         if manipulation {
             TrainedPolicies::load(&policy.run, 1)
                 .map_err(|e| EvalError::Setup(format!("--run {}: {e}", run.display())))?;
@@ -137,6 +140,13 @@ impl TrainedPolicy {
             policy.locomotion(1)?;
         }
         Ok(policy)
+    }
+
+    /// The manipulation checkpoint `manipulation` of `run` on the locomotion policy and
+    /// adaptation module of `locomotion` and `adaptation`, not checked until attached.
+    pub fn at_checkpoints(run: &Path, locomotion: &Path, adaptation: &Path, manipulation: &Path) -> Self {
+        let checkpoints = Some([locomotion.to_path_buf(), adaptation.to_path_buf(), manipulation.to_path_buf()]);
+        Self { run: RunDir::new(run.to_path_buf()), checkpoints }
     }
 
     /// The run's task settings.
@@ -161,13 +171,26 @@ struct TrainedAgent {
 
 impl Policy for TrainedPolicy {
     fn name(&self) -> String {
-        format!("run {}", self.run.path.display())
+        match &self.checkpoints {
+            None => format!("run {}", self.run.path.display()),
+            Some([.., m]) => format!("run {} at {}", self.run.path.display(), m.display()),
+        }
     }
 
     fn attach(&self, task: ManipulationTask) -> Result<Box<dyn Agent>, EvalError> {
         let n = task.num_envs();
-        let TrainedPolicies { locomotion, manipulation, .. } =
-            TrainedPolicies::load(&self.run, n).map_err(|e| EvalError::Setup(e.to_string()))?;
+        let setup = |e: String| EvalError::Setup(e);
+        let (locomotion, manipulation) = match &self.checkpoints {
+            None => {
+                let TrainedPolicies { locomotion, manipulation, .. } =
+                    TrainedPolicies::load(&self.run, n).map_err(|e| setup(e.to_string()))?;
+                (locomotion, manipulation)
+            }
+            Some([l, a, m]) => (
+                Student::from_checkpoints(l, a, n).map_err(|e| setup(e.to_string()))?,
+                load_runner(m, n).map_err(|e| setup(e.to_string()))?,
+            ),
+        };
         let env = ManipulationEnv::new(task, locomotion);
         Ok(Box::new(TrainedAgent {
             obs: vec![0.0; n * env.obs_size()],
@@ -180,10 +203,15 @@ impl Policy for TrainedPolicy {
 
     fn locomotion(&self, envs: usize) -> Result<Box<dyn LocomotionActor>, EvalError> {
         let setup = |e: String| EvalError::Setup(format!("--run {}: {e}", self.run.path.display()));
-        let loco = self.run.require_final(Stage::Locomotion).map_err(setup)?;
-        if self.run.stage_finished(Stage::Adaptation) {
-            let student = Student::from_checkpoints(&loco, &self.run.final_checkpoint(Stage::Adaptation), envs)
-                .map_err(|e| setup(e.to_string()))?;
+        let (loco, adapt) = match &self.checkpoints {
+            Some([l, a, _]) => (l.clone(), Some(a.clone())),
+            None => (
+                self.run.require_final(Stage::Locomotion).map_err(setup)?,
+                self.run.stage_finished(Stage::Adaptation).then(|| self.run.final_checkpoint(Stage::Adaptation)),
+            ),
+        };
+        if let Some(adapt) = adapt {
+            let student = Student::from_checkpoints(&loco, &adapt, envs).map_err(|e| setup(e.to_string()))?;
             let obs_size = student.obs_size();
             Ok(Box::new(StudentActor {
                 student,

@@ -141,11 +141,14 @@ pub struct LogConfig {
     pub scene_envs: usize,
     /// Simulated seconds of a scene rollout.
     pub scene_seconds: f32,
+    /// Goals of the short tracking eval (§4.3) of every stage-3 checkpoint, logged as
+    /// `/train/manipulation/checkpoint_eval`: the sample-efficiency curve `alam report` plots (0: none).
+    pub tracking_curve_goals: usize,
 }
 
 impl Default for LogConfig {
     fn default() -> Self {
-        Self { scene_every: 50, scene_envs: 4, scene_seconds: 4.0 }
+        Self { scene_every: 50, scene_envs: 4, scene_seconds: 4.0, tracking_curve_goals: 200 }
     }
 }
 

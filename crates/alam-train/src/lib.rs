@@ -11,5 +11,5 @@ pub mod pipeline;
 pub mod run;
 
 pub use config::{ConfigError, TrainConfig};
-pub use pipeline::{IterationReport, Progress, Stage, TrainError, TrainOptions, TrainOutcome, train};
+pub use pipeline::{IterationReport, Progress, SavedCheckpoint, Stage, TrainError, TrainOptions, TrainOutcome, train};
 pub use run::RunDir;

@@ -145,3 +145,15 @@ pub fn adaptation_schema() -> Value {
         .collect();
     json!({ "title": "alam.adaptation.Iteration", "type": "object", "properties": props })
 }
+
+/// The jsonschema of a checkpoint eval record (`/train/{stage}/checkpoint_eval`): the iteration
+/// and env-steps, plus whatever numbers the evaluation reports.
+pub fn checkpoint_eval_schema(stage: &str) -> Value {
+    let props: Map<String, Value> = ["iteration", "env_steps"].iter().map(|f| (f.to_string(), number())).collect();
+    json!({
+        "title": format!("alam.{stage}.CheckpointEval"),
+        "type": "object",
+        "properties": props,
+        "additionalProperties": { "type": ["number", "string", "null"] },
+    })
+}

@@ -7,7 +7,7 @@
 //! mid-stage: their episodes stay spread over the episode length (a rebuild would restart
 //! them all at once). A checkpoint without env state (older runs) restarts the envs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -138,6 +138,26 @@ pub trait Progress {
     fn stage_end(&mut self, _stage: Stage) {}
     /// A line for the user.
     fn message(&mut self, _text: &str) {}
+    /// A PPO stage saved a checkpoint (periodic or final, not on Ctrl-C): an evaluation of it
+    /// returned here (a JSON object) is logged to train.mcap as `/train/{stage}/checkpoint_eval`
+    /// with the iteration and env-steps added (the CLI's stage-3 tracking curve, issue 18).
+    fn checkpoint(&mut self, _saved: &SavedCheckpoint) -> Option<Value> {
+        None
+    }
+}
+
+/// A checkpoint a PPO stage just wrote, for [`Progress::checkpoint`].
+pub struct SavedCheckpoint<'a> {
+    /// The stage.
+    pub stage: Stage,
+    /// Iterations done.
+    pub iteration: u64,
+    /// Env-steps trained so far.
+    pub env_steps: u64,
+    /// The checkpoint folder.
+    pub dir: &'a Path,
+    /// Stage 3: the final checkpoints of the locomotion policy and adaptation module it runs on.
+    pub runs_on: Option<(&'a Path, &'a Path)>,
 }
 
 fn now() -> f64 {
@@ -217,6 +237,17 @@ impl Context<'_> {
     fn say(&mut self, text: &str) {
         self.log.log_text(text, false, now());
         self.progress.message(text);
+    }
+
+    /// Logs what [`Progress::checkpoint`] makes of a checkpoint just saved.
+    fn checkpoint_eval(&mut self, saved: SavedCheckpoint) -> Result<(), TrainError> {
+        let Some(Value::Object(mut record)) = self.progress.checkpoint(&saved) else { return Ok(()) };
+        record.insert("iteration".into(), saved.iteration.into());
+        record.insert("env_steps".into(), saved.env_steps.into());
+        let topic = format!("/train/{}/checkpoint_eval", saved.stage.name());
+        self.log.log_json(&topic, &metrics::checkpoint_eval_schema(saved.stage.name()), &Value::Object(record), now());
+        self.log.flush()?;
+        Ok(())
     }
 
     /// A short deterministic rollout of `env` under `runner`, logged as a scene.
@@ -358,7 +389,7 @@ fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         Ok(())
     };
     let names = LocomotionTask::new(ctx.model.clone(), cfg.task.clone(), 1, 0, Some(1))?.term_names();
-    ppo_stage(ctx, Stage::Locomotion, s, make, &names, scene)
+    ppo_stage(ctx, Stage::Locomotion, s, make, &names, scene, None)
 }
 
 fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
@@ -379,7 +410,7 @@ fn manipulation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         Ok(())
     };
     let names = ManipulationTask::new(ctx.model.clone(), cfg.task.clone(), 1, 0, Some(1))?.term_names();
-    ppo_stage(ctx, Stage::Manipulation, s, make, &names, scene)
+    ppo_stage(ctx, Stage::Manipulation, s, make, &names, scene, Some((&loco, &adapt)))
 }
 
 /// What a PPO stage's checkpoint holds besides the learner.
@@ -409,6 +440,8 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
     make_env: impl Fn(u64, f32) -> Result<E, TrainError>,
     term_names: &[&str],
     scene: impl Fn(&Context, &Runner) -> Result<(), TrainError>,
+    // Stage 3: the locomotion and adaptation checkpoints it runs on (for checkpoint evals).
+    runs_on: Option<(&Path, &Path)>,
 ) -> Result<Option<u64>, TrainError> {
     let run = ctx.opts.run.clone();
     let seed = ctx.cfg.seed;
@@ -490,9 +523,12 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
             if stopping {
                 return Ok(Some(it));
             }
+            ctx.checkpoint_eval(SavedCheckpoint { stage, iteration: it, env_steps: it * batch, dir: &dir, runs_on })?;
         }
     }
-    runner.save(&run.final_checkpoint(stage))?;
+    let dir = run.final_checkpoint(stage);
+    runner.save(&dir)?;
+    ctx.checkpoint_eval(SavedCheckpoint { stage, iteration: total, env_steps: total * batch, dir: &dir, runs_on })?;
     Ok(None)
 }
 

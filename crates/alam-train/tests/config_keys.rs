@@ -96,6 +96,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_every", Any),
     ("log.scene_envs", Count),
     ("log.scene_seconds", Positive),
+    ("log.tracking_curve_goals", Any),
 ];
 
 #[test]
