@@ -1,0 +1,70 @@
+//! The shipped run, `assets/pretrained` (its `MANIFEST` says what it is): it evaluates, plays
+//! and exports without training, and a short tracking eval still reaches the error it reached
+//! when it was shipped, so a change that breaks loading it, its config or the observation
+//! layout fails here.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn alam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_alam")).args(args).output().expect("runs alam")
+}
+
+fn pretrained() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/pretrained").display().to_string()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("alam-pretrained-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn ok(out: &Output) {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Goals of the short tracking eval, and the mean error it must reach (MANIFEST: measured
+/// when the run was shipped; the 2,000-goal figure is in MANIFEST too).
+const GOALS: &str = "16";
+const MEAN_ERROR_AT_MOST_M: f64 = 0.03;
+
+#[test]
+fn the_shipped_run_tracks_its_goals_plays_and_exports() {
+    let (run, dir) = (pretrained(), scratch("run"));
+    assert!(Path::new(&run).join("MANIFEST").is_file(), "assets/pretrained/MANIFEST");
+    let eval = dir.join("eval");
+    let out = alam(&[
+        "eval",
+        "--run",
+        &run,
+        "--experiment",
+        "tracking",
+        "--episodes",
+        GOALS,
+        "--out",
+        eval.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(eval.join("results.json")).unwrap()).unwrap();
+    let t = &results["tracking"];
+    let mean = t["mean_error_m"].as_f64().expect("a mean error");
+    eprintln!("shipped run, {GOALS} goals: mean {:.2} cm, falls {}", 100.0 * mean, t["falls"]);
+    assert_eq!(t["falls"].as_u64(), Some(0), "{t}");
+    assert!(mean <= MEAN_ERROR_AT_MOST_M, "mean error {mean} m > {MEAN_ERROR_AT_MOST_M} m");
+
+    let out = alam(&["play", "--run", &run, "--goal", "0.6,-0.3,0.3", "--seconds", "2", "--envs", "1", "--json"]);
+    ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["final_goal_distance_m"].is_number(), "{v}");
+
+    let export = dir.join("export");
+    ok(&alam(&["export-weights", "--run", &run, "--out", export.to_str().unwrap()]));
+    for f in
+        ["locomotion.onnx", "manipulation.onnx", "locomotion.safetensors", "manipulation.safetensors", "policy.json"]
+    {
+        assert!(export.join(f).is_file(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
