@@ -28,24 +28,33 @@ pub struct FallPoint {
 /// Stage 1's fall-rate points of every log of `run`, by iteration (a resumed run's repeats of
 /// an iteration keep the latest).
 pub fn locomotion_falls(run: &RunDir) -> Result<Vec<FallPoint>, EvalError> {
-    let mut points: Vec<FallPoint> = Vec::new();
-    for file in run.log_files() {
-        let records = alam_log::read_json_records(&file, "/train/locomotion")
-            .map_err(|e| EvalError::Read(file.clone(), e.to_string()))?;
-        for r in records {
+    let records = latest_by_iteration(run, "/train/locomotion")?;
+    Ok(records
+        .iter()
+        .map(|r| {
             let rate = |kind: &str| r[kind]["fall_rate"].as_f64();
-            let p = FallPoint {
+            FallPoint {
                 iteration: r["iteration"].as_u64().unwrap_or(0),
                 env_steps: r["env_steps"].as_u64().unwrap_or(0),
                 three_leg: rate("three_leg"),
                 four_leg: rate("four_leg"),
-            };
-            points.retain(|q| q.iteration != p.iteration);
-            points.push(p);
+            }
+        })
+        .collect())
+}
+
+/// The records of `topic` in every log of `run`, one per iteration (a resumed run's repeat of
+/// an iteration keeps the latest), by iteration.
+fn latest_by_iteration(run: &RunDir, topic: &str) -> Result<Vec<Value>, EvalError> {
+    let mut records: Vec<Value> = Vec::new();
+    for file in run.log_files() {
+        for r in alam_log::read_json_records(&file, topic).map_err(|e| EvalError::Read(file.clone(), e.to_string()))? {
+            records.retain(|q| q["iteration"] != r["iteration"]);
+            records.push(r);
         }
     }
-    points.sort_by_key(|p| p.iteration);
-    Ok(points)
+    records.sort_by_key(|r| r["iteration"].as_u64().unwrap_or(0));
+    Ok(records)
 }
 
 /// The tracking eval of a stage-3 checkpoint that training logs (issue 18, sample efficiency).
@@ -90,25 +99,18 @@ pub fn checkpoint_tracking(
 
 /// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).
 pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
-    let mut points: Vec<TrackingPoint> = Vec::new();
-    for file in run.log_files() {
-        let records = alam_log::read_json_records(&file, "/train/manipulation/checkpoint_eval")
-            .map_err(|e| EvalError::Read(file.clone(), e.to_string()))?;
-        for r in records {
-            let p = TrackingPoint {
-                iteration: r["iteration"].as_u64().unwrap_or(0),
-                env_steps: r["env_steps"].as_u64().unwrap_or(0),
-                goals: r["goals"].as_u64().unwrap_or(0),
-                mean_error_m: r["mean_error_m"].as_f64(),
-                median_error_m: r["median_error_m"].as_f64(),
-                falls: r["falls"].as_u64().unwrap_or(0),
-            };
-            points.retain(|q| q.iteration != p.iteration);
-            points.push(p);
-        }
-    }
-    points.sort_by_key(|p| p.iteration);
-    Ok(points)
+    let records = latest_by_iteration(run, "/train/manipulation/checkpoint_eval")?;
+    Ok(records
+        .iter()
+        .map(|r| TrackingPoint {
+            iteration: r["iteration"].as_u64().unwrap_or(0),
+            env_steps: r["env_steps"].as_u64().unwrap_or(0),
+            goals: r["goals"].as_u64().unwrap_or(0),
+            mean_error_m: r["mean_error_m"].as_f64(),
+            median_error_m: r["median_error_m"].as_f64(),
+            falls: r["falls"].as_u64().unwrap_or(0),
+        })
+        .collect())
 }
 
 /// Writes `tracking_curve.png` and `tracking_curve.csv` into `out`; returns the files.
