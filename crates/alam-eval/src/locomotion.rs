@@ -53,7 +53,7 @@ pub struct LegSetResult {
     pub yaw_rate_error_radps: Option<f32>,
     /// Zero-command episodes: mean horizontal distance of the CoM from where it started, m.
     pub com_drift_m: Option<f32>,
-    /// Three-leg episodes by manipulation leg (FR, FL, RR, RL).
+    /// Three-leg episodes by their first manipulation leg (FR, FL, RR, RL).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub by_leg: Option<BTreeMap<String, LegSetResult>>,
 }
@@ -76,7 +76,7 @@ pub struct LocomotionResult {
 /// One episode: its setting and the last state before it ended (the one a fall came from).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct EpisodeRecord {
-    /// The manipulation leg (None: four legs).
+    /// The episode's first manipulation leg (None: four legs).
     pub leg: Option<usize>,
     /// The base command was zero throughout.
     pub zero_command: bool,
@@ -214,8 +214,10 @@ pub fn run(
                 let (roll, pitch) = s.roll_pitch();
                 e.last.command = commands[i];
                 e.last.roll_pitch_height = [roll, pitch, s.base_position.z];
-                e.last.manipulation_foot = e.leg.map_or([0.0; 3], |l| s.foot_pos_base[l].into());
-                e.manipulation_foot_contacts += e.leg.is_some_and(|l| s.foot_contact[l]) as usize;
+                // The leg lifted now (`scripted_leg.switch_seconds` hands it over mid-episode).
+                let lifted = env.task.leg_states(i).iter().position(|&l| !l);
+                e.last.manipulation_foot = lifted.map_or([0.0; 3], |l| s.foot_pos_base[l].into());
+                e.manipulation_foot_contacts += lifted.is_some_and(|l| s.foot_contact[l]) as usize;
                 e.steps = step + 1;
                 e.com_drift += (s.com_world.xy() - e.com_start).norm() as f64;
                 if step >= settle {

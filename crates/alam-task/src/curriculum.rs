@@ -28,6 +28,10 @@ pub struct Curriculum {
     /// such extra four-leg episodes falls linearly to none (only `p_all_locomotion`'s); [0, 0]:
     /// the task's mix from the start.
     pub four_leg_ramp: [f32; 2],
+    /// Progress at which zero base commands (`commands.zero_probability`) start to appear and
+    /// at which they reach their full share; [0, 0]: the full share from the start. Late zero
+    /// commands teach standing still to a policy that already walks.
+    pub zero_command_ramp: [f32; 2],
 }
 
 impl Default for Curriculum {
@@ -39,6 +43,7 @@ impl Default for Curriculum {
             shaping_start: 1.0,
             shaping_end: 1.0,
             four_leg_ramp: [0.0, 0.0],
+            zero_command_ramp: [0.0, 0.0],
         }
     }
 }
@@ -52,11 +57,13 @@ pub struct Schedule {
     pub shaping: f32,
     /// Share of episodes put on four legs before the task's own draw.
     pub four_leg: f32,
+    /// Scale of `commands.zero_probability` (1: its full share).
+    pub zero_command: f32,
 }
 
 impl Schedule {
     /// No curriculum: full reach, full weights, the task's leg mix (eval, adaptation, a fresh task).
-    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0 };
+    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0, zero_command: 1.0 };
 
     /// The probability that an episode walks on four legs, given the task's `p_all_locomotion`.
     pub fn p_all_locomotion(&self, p_all_locomotion: f32) -> f32 {
@@ -83,6 +90,7 @@ impl Curriculum {
             reach: ramp(self.reach_ramp, self.reach_start, 1.0, progress),
             shaping: ramp(self.shaping_ramp, self.shaping_start, self.shaping_end, progress),
             four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, 1.0, progress),
+            zero_command: ramp(self.zero_command_ramp, 0.0, 1.0, progress),
         }
     }
 
@@ -92,6 +100,7 @@ impl Curriculum {
             ("reach", self.reach_ramp, self.reach_start),
             ("shaping", self.shaping_ramp, self.shaping_start),
             ("four_leg", self.four_leg_ramp, 0.0),
+            ("zero_command", self.zero_command_ramp, 0.0),
         ] {
             if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
                 return Err(format!("curriculum.{key}_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));

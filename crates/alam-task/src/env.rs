@@ -322,6 +322,18 @@ struct LocoEnv {
     /// Fixed by [`LocomotionTask::fix_episodes`]: every episode's manipulation leg (None: four
     /// legs) and whether its base command is zero.
     fixed: Option<(Option<usize>, bool)>,
+    /// The curriculum's scale of `commands.zero_probability` when the episode began (a
+    /// checkpoint from before the key has none: the full share).
+    #[serde(default = "full_share")]
+    zero_share: f32,
+    /// Seconds to the next hand-over of the manipulation leg (`scripted_leg.switch_seconds`);
+    /// 0: none this episode.
+    #[serde(default)]
+    switch_in: f32,
+}
+
+fn full_share() -> f32 {
+    1.0
 }
 
 /// Every env's state of a [`LocomotionTask`]: physics, random streams, clocks, commands, the
@@ -384,6 +396,8 @@ impl LocomotionTask {
                 scripted: None,
                 history: History::new(sim.state(i)),
                 fixed: None,
+                zero_share: 1.0,
+                switch_in: 0.0,
             })
             .collect();
         let n_terms = rewards.len();
@@ -552,7 +566,17 @@ impl LocomotionTask {
         sim.step(targets);
         // 3. Rewards on the pre-reset state.
         score_envs(sim, envs, kinematics, rewards, schedule.shaping, cfg, out);
-        // 4. Resets.
+        // 4. Hand-overs of the manipulation leg, then resets.
+        if cfg.scripted_leg.switch_seconds[1] > 0.0 {
+            for (i, e) in envs.iter_mut().enumerate() {
+                if !out.done[i] && e.switch_in > 0.0 {
+                    e.switch_in -= dt;
+                    if e.switch_in <= 0.0 {
+                        hand_over_manipulation_leg(e, sim.state(i), cfg, kinematics, soft_limits);
+                    }
+                }
+            }
+        }
         if sim.reset_done() > 0 {
             for i in 0..n {
                 if out.done[i] {
@@ -599,10 +623,11 @@ fn draw_command(e: &mut LocoEnv, cfg: &TaskConfig, from: [f32; 3]) {
     e.command = if cfg.command_ramp_seconds > 0.0 { from } else { e.command_target };
 }
 
-fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig) -> [f32; 3] {
+/// A command from the training ranges; zero with `commands.zero_probability` × `zero_share`.
+fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig, zero_share: f32) -> [f32; 3] {
     let c = &cfg.commands;
     // No extra draw at the paper's 0, so its random streams stay as they were.
-    if c.zero_probability > 0.0 && rng.random::<f32>() < c.zero_probability {
+    if c.zero_probability > 0.0 && rng.random::<f32>() < c.zero_probability * zero_share {
         return [0.0; 3];
     }
     let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
@@ -613,7 +638,9 @@ fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig) -> [f32; 3] {
 fn loco_command(e: &mut LocoEnv, cfg: &TaskConfig) -> [f32; 3] {
     match e.fixed {
         Some((_, true)) => [0.0; 3],
-        _ => sample_command(&mut e.rng, cfg),
+        // An eval's moving episodes move.
+        Some((_, false)) => sample_command(&mut e.rng, cfg, 0.0),
+        None => sample_command(&mut e.rng, cfg, e.zero_share),
     }
 }
 
@@ -630,13 +657,42 @@ fn begin_loco_episode(
         None => sample_manipulation_leg(&mut e.rng, schedule.p_all_locomotion(cfg.p_all_locomotion)),
     };
     e.legs = leg_states(e.manipulation_leg);
+    e.zero_share = schedule.zero_command;
     draw_command(e, cfg, [0.0; 3]);
-    e.scripted = e.manipulation_leg.map(|l| {
-        let leg = ScriptedLegModel { kin: &kin[l], limits: soft_limits[l] };
-        let q = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
-        ScriptedLeg::new(q, s.foot_pos_base[l], &leg, &cfg.scripted_leg, &mut e.rng)
-    });
+    e.scripted = e.manipulation_leg.map(|l| scripted_leg(&mut e.rng, s, cfg, kin, soft_limits, l));
+    e.switch_in = if e.manipulation_leg.is_some() { cfg.scripted_leg.next_switch(&mut e.rng) } else { 0.0 };
     e.history = History::new(s);
+}
+
+/// Leg `l`'s script, starting from where it stands.
+fn scripted_leg(
+    rng: &mut EnvRng,
+    s: &RobotState,
+    cfg: &TaskConfig,
+    kin: &[LegKinematics; NUM_LEGS],
+    soft_limits: &[[[f32; 2]; 3]; NUM_LEGS],
+    l: usize,
+) -> ScriptedLeg {
+    let leg = ScriptedLegModel { kin: &kin[l], limits: soft_limits[l] };
+    let q = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
+    ScriptedLeg::new(q, s.foot_pos_base[l], &leg, &cfg.scripted_leg, rng)
+}
+
+/// `scripted_leg.switch_seconds`: the lifted leg goes back to the policy where it is, one of
+/// the other three takes over the script (as stage 3's leg selection does mid-episode).
+fn hand_over_manipulation_leg(
+    e: &mut LocoEnv,
+    s: &RobotState,
+    cfg: &TaskConfig,
+    kin: &[LegKinematics; NUM_LEGS],
+    soft_limits: &[[[f32; 2]; 3]; NUM_LEGS],
+) {
+    let Some(old) = e.manipulation_leg else { return };
+    let l = (old + e.rng.random_range(1..NUM_LEGS)) % NUM_LEGS;
+    e.manipulation_leg = Some(l);
+    e.legs = leg_states(e.manipulation_leg);
+    e.scripted = Some(scripted_leg(&mut e.rng, s, cfg, kin, soft_limits, l));
+    e.switch_in = cfg.scripted_leg.next_switch(&mut e.rng);
 }
 
 // ======================= Manipulation & base command =======================

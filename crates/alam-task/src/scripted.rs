@@ -27,6 +27,11 @@ pub struct ScriptedLegConfig {
     /// quadrant of the base frame (in front of the trunk's centre for a front leg, on its own
     /// side); false: anywhere in the sphere, under and across the trunk too.
     pub own_quadrant: bool,
+    /// Seconds between hand-overs of the manipulation leg within an episode, drawn uniformly
+    /// ([0, 0]: never, one leg per episode). At a hand-over the lifted leg goes back to the
+    /// policy wherever it is and another leg, drawn uniformly, holds its stance then moves:
+    /// what stage 3's nearest-hip selection does when its goal changes quadrant (§3.3).
+    pub switch_seconds: [f32; 2],
 }
 
 impl Default for ScriptedLegConfig {
@@ -37,6 +42,7 @@ impl Default for ScriptedLegConfig {
             min_z: -0.2,
             hold_seconds: [0.5, 2.0],
             own_quadrant: false,
+            switch_seconds: [0.0, 0.0],
         }
     }
 }
@@ -53,6 +59,13 @@ impl ScriptedLegConfig {
         };
         range("move_seconds", self.move_seconds, 0.05)?;
         range("hold_seconds", self.hold_seconds, 0.0)?;
+        let [lo, hi] = self.switch_seconds;
+        if [lo, hi] != [0.0, 0.0] && !(hi.is_finite() && (0.1..=hi).contains(&lo)) {
+            return Err(format!(
+                "scripted_leg.switch_seconds must be [0, 0] (never) or [lo, hi] with 0.1 ≤ lo ≤ hi, got {:?}",
+                self.switch_seconds
+            ));
+        }
         if !(self.reach_fraction > 0.0 && self.reach_fraction <= 1.0) {
             return Err(format!("scripted_leg.reach_fraction must be in (0, 1], got {}", self.reach_fraction));
         }
@@ -60,6 +73,11 @@ impl ScriptedLegConfig {
             return Err(format!("scripted_leg.min_z must be finite, got {}", self.min_z));
         }
         Ok(())
+    }
+
+    /// Seconds to the next hand-over of the manipulation leg; 0: none (and no draw).
+    pub fn next_switch(&self, rng: &mut impl Rng) -> f32 {
+        if self.switch_seconds[1] > 0.0 { uniform(rng, self.switch_seconds) } else { 0.0 }
     }
 }
 

@@ -127,6 +127,49 @@ fn the_scripted_leg_moves_while_the_policy_holds_still() {
 }
 
 #[test]
+fn with_switch_seconds_the_manipulation_leg_is_handed_over_within_an_episode() {
+    // Steps between hand-overs of the same episode, env by env (the policy holds still).
+    let hand_overs = |switch_seconds: [f32; 2]| {
+        let mut cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
+        cfg.scripted_leg.switch_seconds = switch_seconds;
+        let mut task = LocomotionTask::new(model(), cfg, 4, 3, Some(1)).unwrap();
+        let lifted = |task: &LocomotionTask, i: usize| {
+            let l: Vec<usize> = (0..4).filter(|&l| !task.leg_states(i)[l]).collect();
+            assert_eq!(l.len(), 1, "exactly one manipulation leg");
+            l[0]
+        };
+        let mut leg: Vec<usize> = (0..4).map(|i| lifted(&task, i)).collect();
+        let (mut since, mut gaps) = (vec![0usize; 4], Vec::new());
+        for _ in 0..250 {
+            let done = task.step(&[0.0; 48]).done.clone();
+            for i in 0..4 {
+                since[i] += 1;
+                let now = lifted(&task, i);
+                if done[i] {
+                    since[i] = 0;
+                } else if now != leg[i] {
+                    gaps.push(since[i]);
+                    since[i] = 0;
+                }
+                leg[i] = now;
+            }
+        }
+        gaps
+    };
+    // The paper's reading: one leg per episode.
+    assert!(hand_overs([0.0, 0.0]).is_empty());
+    // Every 0.5–1 s (25–50 policy steps; the first counts from the episode's start), to
+    // another leg.
+    let gaps = hand_overs([0.5, 1.0]);
+    assert!(gaps.len() >= 8, "{} hand-overs in 4 envs × 5 s", gaps.len());
+    assert!(gaps.iter().all(|g| (25..=51).contains(g)), "steps between hand-overs: {gaps:?}");
+    let mut cfg = quiet_config();
+    cfg.scripted_leg.switch_seconds = [0.0, 2.0];
+    let err = LocomotionTask::new(model(), cfg, 1, 3, Some(1)).err().expect("refused").to_string();
+    assert!(err.contains("scripted_leg.switch_seconds"), "{err}");
+}
+
+#[test]
 fn a_command_ramp_moves_the_base_command_linearly_to_each_new_draw() {
     let (ramp, resample) = (0.4, 1.0);
     let cfg = TaskConfig {
@@ -182,6 +225,19 @@ fn a_share_of_the_command_draws_is_zero_when_asked() {
     assert_eq!(zeros(1.0), 1.0);
     let share = zeros(0.3);
     assert!((0.2..0.4).contains(&share), "{share} of 320 draws zero, asked 0.3");
+    // Under a zero-command ramp: none before it, the full share after it.
+    let ramped = |progress: f32| {
+        let mut cfg = TaskConfig { command_resample_seconds: 0.1, ..quiet_config() };
+        cfg.commands.zero_probability = 1.0;
+        cfg.curriculum.zero_command_ramp = [0.5, 0.7];
+        let mut task = LocomotionTask::new(model(), cfg, 8, 3, Some(1)).unwrap().restarted_at(progress);
+        for _ in 0..10 {
+            task.step(&[0.0; 96]);
+        }
+        (0..8).filter(|&i| task.command(i) == [0.0; 3]).count()
+    };
+    assert_eq!(ramped(0.2), 0);
+    assert_eq!(ramped(0.9), 8);
     let mut cfg = quiet_config();
     cfg.commands.zero_probability = 1.5;
     let err = LocomotionTask::new(model(), cfg, 1, 3, Some(1)).err().expect("refused").to_string();

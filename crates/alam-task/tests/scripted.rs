@@ -85,6 +85,7 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
         shaping_start: 0.2,
         shaping_end: 1.0,
         four_leg_ramp: [0.1, 0.3],
+        zero_command_ramp: [0.5, 0.7],
     };
     let reach = |p: f32| c.at(p).reach;
     assert_eq!(reach(0.0), 0.1);
@@ -106,6 +107,12 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!((p_all(0.2) - 0.6).abs() < 1e-6);
     assert_eq!(p_all(0.3), 0.2);
     assert_eq!(Schedule::FULL.p_all_locomotion(0.2), 0.2);
+    // No zero commands before 0.5, their full share from 0.7 on.
+    let zero = |p: f32| c.at(p).zero_command;
+    assert_eq!(zero(0.4), 0.0);
+    assert!((zero(0.6) - 0.5).abs() < 1e-6);
+    assert_eq!(zero(0.8), 1.0);
+    assert_eq!(Curriculum::default().at(0.0).zero_command, 1.0, "no zero-command ramp by default");
     let none = Curriculum { reach_ramp: [0.0, 0.0], ..c.clone() };
     assert_eq!(none.at(0.0).reach, 1.0, "an empty ramp is full reach from the start");
     assert_eq!(Curriculum::default().at(0.0).shaping, 1.0, "no shaping ramp by default: the paper's weights");
@@ -115,7 +122,8 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { shaping_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.shaping_ramp"));
     assert!(bad(Curriculum { shaping_start: -0.1, ..c.clone() }).contains("curriculum.shaping_start"));
     assert!(bad(Curriculum { shaping_end: 0.0, ..c.clone() }).contains("curriculum.shaping_end"));
-    assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c }).contains("curriculum.four_leg_ramp"));
+    assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c.clone() }).contains("curriculum.four_leg_ramp"));
+    assert!(bad(Curriculum { zero_command_ramp: [0.4, 1.2], ..c }).contains("curriculum.zero_command_ramp"));
 }
 
 #[test]

@@ -63,6 +63,7 @@ pub fn ppo_record(
         "goal_distance_m": ep.mean_goal_distance(),
         "reach_scale": schedule.map(|c| c.reach),
         "shaping_scale": schedule.map(|c| c.shaping),
+        "zero_command_scale": schedule.map(|c| c.zero_command),
         "terms": terms,
         "policy_loss": u.policy_loss,
         "value_loss": u.value_loss,
@@ -108,6 +109,7 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
         "goal_distance_m",
         "reach_scale",
         "shaping_scale",
+        "zero_command_scale",
     ];
     let mut props: Map<String, Value> = fields.iter().map(|f| (f.to_string(), number())).collect();
     props.insert("stage".into(), json!({ "type": "string" }));
