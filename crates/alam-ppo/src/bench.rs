@@ -73,12 +73,12 @@ pub fn bench_learner(
         let cfg = PpoConfig { epochs: 1, mini_batches: 4, desired_kl: 0.0, ..cfg.clone() };
         let mut ppo = Ppo::new(cfg, obs, 0, actions, 1, device.clone());
         let ro = synthetic_rollout(4 * mb, obs, actions, &mut rng);
-        ppo.update(&ro); // warm-up: allocator pools, kernels
+        ppo.update(&ro, None); // warm-up: allocator pools, kernels
         let mut rates = Vec::new();
         let mut split = [0.0f64; 3];
         for _ in 0..repeats {
             let t0 = Instant::now();
-            let s = ppo.update(&ro);
+            let s = ppo.update(&ro, None);
             rates.push((4 * mb) as f64 / t0.elapsed().as_secs_f64());
             split[0] += s.forward_seconds;
             split[1] += s.backward_seconds;

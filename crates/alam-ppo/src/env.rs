@@ -1,6 +1,8 @@
 //! The learner's view of an environment: a batch of envs behind flat `f32` buffers. The
 //! learner never sees a robot, only this trait.
 
+use crate::symmetry::Symmetry;
+
 /// What one batched step returns, per env.
 #[derive(Clone, Debug, Default)]
 pub struct Transition {
@@ -36,6 +38,10 @@ pub trait VecEnv {
     /// Per-env action masks (`num_envs × action_size`, 1 = used); all ones by default.
     fn action_mask(&self, out: &mut [f32]) {
         out.fill(1.0);
+    }
+    /// The task's left–right symmetry, if it declares one (for [`crate::symmetry`]).
+    fn symmetry(&self) -> Option<Symmetry> {
+        None
     }
     /// Applies actions (`num_envs × action_size`) and fills `out`.
     fn step(&mut self, actions: &[f32], out: &mut Transition);

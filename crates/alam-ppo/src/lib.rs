@@ -17,6 +17,7 @@ pub mod rng;
 pub mod runner;
 pub mod storage;
 pub mod student;
+pub mod symmetry;
 
 pub use checkpoint::CheckpointError;
 pub use env::{Transition, VecEnv};

@@ -5,6 +5,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 use crate::env::{Transition, VecEnv};
+use crate::symmetry::{SignedPermutation, Symmetry};
 
 const MAX_TORQUE: f32 = 2.0;
 const MAX_SPEED: f32 = 8.0;
@@ -53,6 +54,15 @@ impl VecEnv for Pendulum {
     }
     fn action_size(&self) -> usize {
         1
+    }
+    /// θ → −θ: (cos θ, −sin θ, −θ̇) and the torque's sign flips; the reward is even in θ.
+    fn symmetry(&self) -> Option<Symmetry> {
+        let map = |source: Vec<usize>, sign: Vec<f32>| SignedPermutation::new(source, sign).expect("an involution");
+        Some(Symmetry {
+            obs: map(vec![0, 1, 2], vec![1.0, -1.0, -1.0]),
+            privileged: map(vec![], vec![]),
+            actions: map(vec![0], vec![-1.0]),
+        })
     }
     fn observe(&mut self, obs: &mut [f32], _privileged: &mut [f32]) {
         for i in 0..self.theta.len() {

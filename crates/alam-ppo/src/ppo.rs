@@ -11,6 +11,7 @@ use crate::fused::{Matmul, with_matmul};
 use crate::modules::{ActorCritic, NetworkConfig};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
+use crate::symmetry::{NormalisedSymmetry, SymmetryConfig};
 
 /// PPO settings (defaults: rsl_rl's, REFERENCE.md §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,6 +48,8 @@ pub struct PpoConfig {
     pub matmul: Matmul,
     /// Networks.
     pub network: NetworkConfig,
+    /// Use of the env's left–right symmetry in the update (default: none).
+    pub symmetry: SymmetryConfig,
 }
 
 impl Default for PpoConfig {
@@ -66,6 +69,7 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             matmul: Matmul::F32,
             network: NetworkConfig::default(),
+            symmetry: SymmetryConfig::default(),
         }
     }
 }
@@ -81,6 +85,8 @@ pub struct UpdateStats {
     pub entropy: f32,
     /// Mean KL(old ‖ new) per mini-batch.
     pub kl: f32,
+    /// Mean squared asymmetry ‖μ(M_s s) − M_a μ(s)‖² per action value (0 without symmetry).
+    pub mirror_loss: f32,
     /// Learning rate after the update.
     pub learning_rate: f64,
     /// Mean action std.
@@ -93,6 +99,18 @@ pub struct UpdateStats {
     pub optimizer_seconds: f64,
     /// Mini-batches whose gradient was not finite, so no step was taken.
     pub skipped_steps: u32,
+}
+
+/// One mini-batch's tensors on the autodiff device.
+struct MiniBatch {
+    obs: Tensor<2>,
+    privileged: Option<Tensor<2>>,
+    act: Tensor<2>,
+    mask: Tensor<2>,
+    old_lp: Tensor<2>,
+    adv: Tensor<2>,
+    ret: Tensor<2>,
+    old_v: Tensor<2>,
 }
 
 /// Where [`Ppo::act`] writes, per row: actions, log-probabilities, means and values.
@@ -373,12 +391,33 @@ impl Ppo {
         with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p))
     }
 
-    /// The PPO update over a rollout whose returns and advantages are computed.
-    pub fn update(&mut self, ro: &Rollout) -> UpdateStats {
-        with_matmul(self.cfg.matmul, || self.update_with_current_products(ro))
+    /// The PPO update over a rollout whose returns and advantages are computed. With
+    /// `symmetry` (the env's mirror on the rollout's normalised inputs) the update uses it as
+    /// [`PpoConfig::symmetry`] says; without it, it does not.
+    pub fn update(&mut self, ro: &Rollout, symmetry: Option<&NormalisedSymmetry>) -> UpdateStats {
+        with_matmul(self.cfg.matmul, || self.update_with_current_products(ro, symmetry))
     }
 
-    fn update_with_current_products(&mut self, ro: &Rollout) -> UpdateStats {
+    /// PPO's clipped surrogate, clipped value loss and entropy on one mini-batch, and the
+    /// masked action means.
+    fn losses(&self, b: MiniBatch) -> (Tensor<1>, Tensor<1>, Tensor<1>, Tensor<2>) {
+        let (mu, v) = self.model().forward(b.obs, b.privileged);
+        let log_std = self.model().log_std.val();
+        let log_prob = masked_log_prob(mu.clone(), log_std.clone(), b.act, b.mask.clone());
+        let entropy = ((log_std.unsqueeze::<2>() + 0.5 + LOG_SQRT_2PI) * b.mask.clone()).sum_dim(1).mean();
+        let mu = mu * b.mask;
+        let ratio = (log_prob - b.old_lp).exp();
+        let surrogate = b.adv.clone().neg() * ratio.clone();
+        let clipped = b.adv.neg() * ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip);
+        let policy_loss = surrogate.max_pair(clipped).mean();
+        let v_clipped = b.old_v.clone() + (v.clone() - b.old_v).clamp(-self.cfg.clip, self.cfg.clip);
+        let value_loss = (v - b.ret.clone()).square().max_pair((v_clipped - b.ret).square()).mean();
+        (policy_loss, value_loss, entropy, mu)
+    }
+
+    fn update_with_current_products(&mut self, ro: &Rollout, symmetry: Option<&NormalisedSymmetry>) -> UpdateStats {
+        let sym_cfg = self.cfg.symmetry.clone();
+        let symmetry = symmetry.filter(|_| sym_cfg.active());
         let n = ro.len();
         let batch = n / self.cfg.mini_batches.max(1);
         let (d, pd, a) = (self.obs, self.privileged, self.actions);
@@ -392,35 +431,63 @@ impl Ppo {
                 let t_forward = std::time::Instant::now();
                 let dev = &self.device;
                 let rows = mb.len();
-                let obs = tensor2(gather(&ro.obs, d), rows, d, dev);
-                let privileged = (pd > 0 && self.model().encoder.is_some())
-                    .then(|| tensor2(gather(&ro.privileged, pd), rows, pd, dev));
-                let act = tensor2(gather(&ro.actions, a), rows, a, dev);
-                let mask = tensor2(gather(&ro.masks, a), rows, a, dev);
-                let old_lp = tensor2(gather(&ro.log_probs, 1), rows, 1, dev);
-                let adv = tensor2(gather(&ro.advantages, 1), rows, 1, dev);
-                let ret = tensor2(gather(&ro.returns, 1), rows, 1, dev);
-                let old_v = tensor2(gather(&ro.values, 1), rows, 1, dev);
+                let use_privileged = pd > 0 && self.model().encoder.is_some();
+                let (obs, privileged) =
+                    (gather(&ro.obs, d), if use_privileged { gather(&ro.privileged, pd) } else { vec![] });
+                let (act, mask_v) = (gather(&ro.actions, a), gather(&ro.masks, a));
+                let column = |src: &[f32]| tensor2(gather(src, 1), rows, 1, dev);
+                let (old_lp, adv, ret, old_v) =
+                    (column(&ro.log_probs), column(&ro.advantages), column(&ro.returns), column(&ro.values));
                 let old_mu = gather(&ro.means, a);
+                let batch = |obs: &[f32], privileged: &[f32], act: &[f32], mask: &[f32]| MiniBatch {
+                    obs: tensor2(obs.to_vec(), rows, d, dev),
+                    privileged: use_privileged.then(|| tensor2(privileged.to_vec(), rows, pd, dev)),
+                    act: tensor2(act.to_vec(), rows, a, dev),
+                    mask: tensor2(mask.to_vec(), rows, a, dev),
+                    old_lp: old_lp.clone(),
+                    adv: adv.clone(),
+                    ret: ret.clone(),
+                    old_v: old_v.clone(),
+                };
+                // The mirrored inputs (symmetry on): states, privileged states, actions, masks.
+                let mirrored = symmetry.map(|m| {
+                    (m.obs.apply(&obs), m.privileged.apply(&privileged), m.actions.apply(&act), m.masks.apply(&mask_v))
+                });
 
-                let (mu, v) = self.model().forward(obs, privileged);
-                let log_std = self.model().log_std.val();
-                let log_prob = masked_log_prob(mu.clone(), log_std.clone(), act, mask.clone());
-                let entropy = ((log_std.unsqueeze::<2>() + 0.5 + LOG_SQRT_2PI) * mask.clone()).sum_dim(1).mean();
-                let mu = mu * mask;
-                let ratio = (log_prob - old_lp).exp();
-                let surrogate = adv.clone().neg() * ratio.clone();
-                let clipped = adv.neg() * ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip);
-                let policy_loss = surrogate.max_pair(clipped).mean();
-                let v_clipped = old_v.clone() + (v.clone() - old_v).clamp(-self.cfg.clip, self.cfg.clip);
-                let value_loss = (v - ret.clone()).square().max_pair((v_clipped - ret).square()).mean();
-                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+                let (mut policy_loss, mut value_loss, mut entropy, mu) =
+                    self.losses(batch(&obs, &privileged, &act, &mask_v));
+                let new_mu = to_vec(mu.clone().inner());
+                let mut mirrored_mu = None;
+                if let (Some((m_obs, m_priv, m_act, m_mask)), true) = (&mirrored, sym_cfg.augment) {
+                    // Augmentation: the mirrored transitions count as much as the originals,
+                    // with the originals' old log π, advantages and returns (rsl_rl).
+                    let (pl, vl, en, mu_m) = self.losses(batch(m_obs, m_priv, m_act, m_mask));
+                    policy_loss = (policy_loss + pl).mul_scalar(0.5);
+                    value_loss = (value_loss + vl).mul_scalar(0.5);
+                    entropy = (entropy + en).mul_scalar(0.5);
+                    mirrored_mu = Some(mu_m);
+                }
+                let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
                     - entropy.clone().mul_scalar(self.cfg.entropy_coef);
+                let mut mirror_loss_value = 0.0;
+                if let (Some(m), Some((m_obs, m_priv, _, m_mask))) = (symmetry, &mirrored) {
+                    // ‖μ(M_s s) − M_a μ(s)‖², the target detached: a loss term with a weight,
+                    // else only a statistic (augmentation alone).
+                    let mu_m = mirrored_mu.unwrap_or_else(|| {
+                        let p = use_privileged.then(|| tensor2(m_priv.clone(), rows, pd, dev));
+                        self.model().actor_forward(tensor2(m_obs.clone(), rows, d, dev), p)
+                            * tensor2(m_mask.clone(), rows, a, dev)
+                    });
+                    let target = tensor2(m.actions.apply(&new_mu), rows, a, dev);
+                    let mirror_loss = (mu_m - target).square().mean();
+                    mirror_loss_value = to_vec(mirror_loss.clone().inner())[0];
+                    if sym_cfg.mirror_loss > 0.0 {
+                        loss = loss + mirror_loss.mul_scalar(sym_cfg.mirror_loss);
+                    }
+                }
 
-                // KL(old ‖ new) on this mini-batch, for the adaptive learning rate.
-                let new_mu = to_vec(mu.inner());
+                // KL(old ‖ new) on this mini-batch's own transitions, for the adaptive learning rate.
                 let new_std = self.action_std();
-                let mask_v = gather(&ro.masks, a);
                 let kl = (sum_kl(&old_mu, &new_mu, &old_std, &new_std, &mask_v) / rows as f64) as f32;
                 if self.cfg.desired_kl > 0.0 {
                     if kl > 2.0 * self.cfg.desired_kl {
@@ -450,6 +517,7 @@ impl Ppo {
                 stats.value_loss += to_vec(value_loss.inner())[0];
                 stats.entropy += to_vec(entropy.inner())[0];
                 stats.kl += kl;
+                stats.mirror_loss += mirror_loss_value;
                 count += 1;
             }
         }
@@ -458,6 +526,7 @@ impl Ppo {
         stats.value_loss /= c;
         stats.entropy /= c;
         stats.kl /= c;
+        stats.mirror_loss /= c;
         stats.learning_rate = self.learning_rate;
         let std = self.action_std();
         stats.action_std = std.iter().sum::<f32>() / std.len() as f32;

@@ -15,6 +15,7 @@ use crate::normalizer::Normalizer;
 use crate::ppo::{ActOutput, Ppo, PpoConfig, UpdateStats};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
+use crate::symmetry::Symmetry;
 
 /// One iteration's figures.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -102,13 +103,20 @@ pub struct Runner {
     have_obs: bool,
     fold_next: bool,
     sizes: [usize; 3],
+    /// The env's symmetry, for an update that uses it.
+    symmetry: Option<Symmetry>,
 }
 
 impl Runner {
-    /// A runner for `env` with a fresh learner.
+    /// A runner for `env` with a fresh learner (and the env's symmetry, if it has one).
     pub fn new(env: &impl VecEnv, cfg: PpoConfig, normalize: bool, seed: u64, device: Device) -> Self {
         let sizes = [env.obs_size(), env.privileged_size(), env.action_size()];
-        Self::with_sizes(env.num_envs(), sizes, cfg, normalize, seed, device)
+        let mut runner = Self::with_sizes(env.num_envs(), sizes, cfg, normalize, seed, device);
+        runner.symmetry = env.symmetry();
+        if let Some(s) = &runner.symmetry {
+            assert_eq!([s.obs.len(), s.privileged.len(), s.actions.len()], sizes, "the env's symmetry has its sizes");
+        }
+        runner
     }
 
     /// A runner with a fresh learner for `n` envs of the given observation, privileged and
@@ -132,6 +140,7 @@ impl Runner {
             have_obs: false,
             fold_next: true,
             sizes,
+            symmetry: None,
         }
     }
 
@@ -255,7 +264,10 @@ impl Runner {
         self.rollout.compute_returns(&last, gamma, lambda);
         let rollout_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let update = self.ppo.update(&self.rollout);
+        let symmetry = self.symmetry.as_ref().filter(|_| self.ppo.cfg.symmetry.active());
+        let symmetry =
+            symmetry.map(|s| s.normalised(self.obs_normalizer.as_ref(), self.privileged_normalizer.as_ref()));
+        let update = self.ppo.update(&self.rollout, symmetry.as_ref());
         let update_seconds = t1.elapsed().as_secs_f64();
         self.iteration += 1;
         let episodes = finished.len();

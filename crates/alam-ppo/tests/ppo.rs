@@ -5,6 +5,7 @@ use alam_ppo::fused::{Matmul, with_matmul};
 use alam_ppo::modules::NetworkConfig;
 use alam_ppo::pendulum::Pendulum;
 use alam_ppo::ppo::masked_log_prob;
+use alam_ppo::symmetry::SymmetryConfig;
 use alam_ppo::{PpoConfig, Runner};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -116,6 +117,46 @@ fn a_capped_action_std_stays_a_trained_parameter() {
         weights(&runner)
     };
     assert_eq!(trained(Some(10.0)), trained(None));
+}
+
+/// Mean |μ(M s) − M μ(s)| of a runner's policy over mirrored pairs of pendulum states
+/// (M: θ → −θ, so M μ = −μ), through its frozen normaliser as in the update.
+fn asymmetry(runner: &Runner) -> f32 {
+    let states: Vec<(f32, f32)> = (0..64).map(|i| (-3.0 + 6.0 * i as f32 / 63.0, (i % 7) as f32 - 3.0)).collect();
+    let obs = |sign: f32| -> Vec<f32> {
+        let mut o: Vec<f32> = states.iter().flat_map(|&(th, thd)| [th.cos(), sign * th.sin(), sign * thd]).collect();
+        runner.obs_normalizer.as_ref().unwrap().normalize(&mut o);
+        o
+    };
+    let mean = |o: Vec<f32>| {
+        let mut mu = vec![0.0; states.len()];
+        runner.ppo.act_mean(&o, &[], &vec![1.0; states.len()], &mut mu);
+        mu
+    };
+    let (mu, mu_m) = (mean(obs(1.0)), mean(obs(-1.0)));
+    mu.iter().zip(&mu_m).map(|(a, b)| (a + b).abs()).sum::<f32>() / states.len() as f32
+}
+
+#[test]
+fn the_mirror_loss_makes_the_policy_symmetric_and_augmentation_trains() {
+    let trained = |symmetry: SymmetryConfig| {
+        let mut env = Pendulum::new(16, 5);
+        let mut runner = Runner::new(&env, PpoConfig { symmetry, ..small(32) }, true, 5, device());
+        let mut last = Default::default();
+        for _ in 0..6 {
+            last = runner.iterate(&mut env);
+        }
+        (asymmetry(&runner), last)
+    };
+    let (plain, plain_stats) = trained(SymmetryConfig::default());
+    let (mirrored, mirrored_stats) = trained(SymmetryConfig { augment: false, mirror_loss: 10.0 });
+    let (augmented, augmented_stats) = trained(SymmetryConfig { augment: true, mirror_loss: 0.0 });
+    eprintln!("asymmetry: plain {plain:.4}, mirror loss {mirrored:.4}, augmented {augmented:.4}");
+    assert_eq!(plain_stats.update.mirror_loss, 0.0, "no symmetry, no statistic");
+    assert!(mirrored_stats.update.mirror_loss > 0.0 && augmented_stats.update.mirror_loss > 0.0);
+    assert!(mirrored < 0.3 * plain, "the mirror loss: {mirrored} against {plain} without");
+    assert!(augmented < plain, "augmentation also pulls toward symmetry: {augmented} against {plain}");
+    assert!(augmented_stats.update.value_loss.is_finite() && augmented_stats.update.kl > 0.0);
 }
 
 /// Measured: from −1208 to −227 (mean of the last three iterations) in 40 iterations of

@@ -18,4 +18,4 @@ pub use env::{
     LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
     TaskError,
 };
-pub use obs::ObsLayout;
+pub use obs::{LEG_MIRROR, Mirror, ObsLayout};

@@ -4,6 +4,7 @@
 
 use std::fmt;
 
+use alam_robot::NUM_LEGS;
 use serde::Serialize;
 
 /// One named block of an observation vector.
@@ -17,6 +18,61 @@ pub struct ObsTerm {
     pub scale: Vec<f32>,
     /// Half-width of the uniform noise added to the raw value during training, per element.
     pub noise: Vec<f32>,
+    /// What the term becomes under the robot's left–right mirror.
+    #[serde(skip)]
+    pub mirror: Mirror,
+}
+
+/// The sagittal mirror of the Go1 (y → −y in the trunk frame): legs FR ↔ FL and RR ↔ RL.
+pub const LEG_MIRROR: [usize; NUM_LEGS] = [1, 0, 3, 2];
+
+/// How an observation or action block maps under the robot's left–right (sagittal) mirror,
+/// as a signed permutation of its values (the symmetry of Mittal et al. 2024, rsl_rl's
+/// `symmetry_cfg`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mirror {
+    /// Unchanged (payload, friction).
+    Invariant,
+    /// A polar vector (x, y, z) in the trunk frame: y flips.
+    Vector,
+    /// An axial vector (angular velocity) in the trunk frame: x and z flip.
+    Axial,
+    /// One value per leg: the legs swap.
+    PerLeg,
+    /// One vector per leg: the legs swap and y flips.
+    PerLegVector,
+    /// Joint angles, velocities or position actions in leg order: the legs swap and the hip
+    /// (ab/adduction, axis x) flips; thigh and calf turn about y and keep their sign.
+    JointAngles,
+    /// One magnitude per joint (motor strength): the legs swap.
+    PerJoint,
+    /// A base command (v_x, v_y, ω_z): v_y and ω_z flip.
+    BaseCommand,
+    /// The manipulation & base-command action (a_man of the manipulation leg: hip, thigh,
+    /// calf; then a_cmd as a base command).
+    ManipulationAction,
+}
+
+impl Mirror {
+    /// `(source, sign)` per value of a block of `size` values: the mirrored block's value `i`
+    /// is `sign · block[source]`.
+    pub fn signed_permutation(self, size: usize) -> Vec<(usize, f32)> {
+        let leg_swap = |per_leg: usize, sign: &dyn Fn(usize) -> f32| -> Vec<(usize, f32)> {
+            (0..size).map(|i| (LEG_MIRROR[i / per_leg] * per_leg + i % per_leg, sign(i % per_leg))).collect()
+        };
+        let flip = |i: usize, flipped: &[usize]| if flipped.contains(&i) { -1.0 } else { 1.0 };
+        match self {
+            Mirror::Invariant => (0..size).map(|i| (i, 1.0)).collect(),
+            Mirror::Vector => (0..size).map(|i| (i, flip(i, &[1]))).collect(),
+            Mirror::Axial => (0..size).map(|i| (i, flip(i, &[0, 2]))).collect(),
+            Mirror::BaseCommand => (0..size).map(|i| (i, flip(i, &[1, 2]))).collect(),
+            Mirror::ManipulationAction => (0..size).map(|i| (i, flip(i, &[0, 4, 5]))).collect(),
+            Mirror::PerLeg => leg_swap(1, &|_| 1.0),
+            Mirror::PerLegVector => leg_swap(3, &|k| flip(k, &[1])),
+            Mirror::JointAngles => leg_swap(3, &|k| flip(k, &[0])),
+            Mirror::PerJoint => leg_swap(3, &|_| 1.0),
+        }
+    }
 }
 
 /// An ordered list of terms; the observation is their concatenation.
@@ -40,19 +96,19 @@ pub mod scales {
     pub const DOF_VEL: f32 = 0.05;
 }
 
-fn term(name: &'static str, size: usize, scale: f32, noise: f32) -> ObsTerm {
-    ObsTerm { name, size, scale: vec![scale; size], noise: vec![noise; size] }
+fn term(name: &'static str, size: usize, scale: f32, noise: f32, mirror: Mirror) -> ObsTerm {
+    ObsTerm { name, size, scale: vec![scale; size], noise: vec![noise; size], mirror }
 }
 
 /// Proprioception (Table 1): g, θ̇_B, q − q_init, q̇, b, r_B.
 fn proprioception() -> Vec<ObsTerm> {
     vec![
-        term("projected_gravity", 3, 1.0, 0.05),
-        term("base_ang_vel", 3, scales::ANG_VEL, 0.2),
-        term("joint_pos", 12, scales::DOF_POS, 0.01),
-        term("joint_vel", 12, scales::DOF_VEL, 1.5),
-        term("foot_contact", 4, 1.0, 0.0),
-        term("foot_pos_base", 12, 1.0, 0.005),
+        term("projected_gravity", 3, 1.0, 0.05, Mirror::Vector),
+        term("base_ang_vel", 3, scales::ANG_VEL, 0.2, Mirror::Axial),
+        term("joint_pos", 12, scales::DOF_POS, 0.01, Mirror::JointAngles),
+        term("joint_vel", 12, scales::DOF_VEL, 1.5, Mirror::JointAngles),
+        term("foot_contact", 4, 1.0, 0.0, Mirror::PerLeg),
+        term("foot_pos_base", 12, 1.0, 0.005, Mirror::PerLegVector),
     ]
 }
 
@@ -60,14 +116,15 @@ impl ObsLayout {
     /// Locomotion policy input: proprioception, ℓ, base command c, last locomotion action.
     pub fn locomotion() -> Self {
         let mut terms = proprioception();
-        terms.push(term("leg_state", 4, 1.0, 0.0));
+        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg));
         terms.push(ObsTerm {
             name: "base_command",
             size: 3,
             scale: vec![scales::LIN_VEL, scales::LIN_VEL, scales::ANG_VEL],
             noise: vec![0.0; 3],
+            mirror: Mirror::BaseCommand,
         });
-        terms.push(term("last_action", 12, 1.0, 0.0));
+        terms.push(term("last_action", 12, 1.0, 0.0, Mirror::JointAngles));
         Self { name: "locomotion", terms }
     }
 
@@ -75,15 +132,15 @@ impl ObsLayout {
     /// `base_velocity` the base's linear velocity v_B as well (legged_gym's teacher input; not
     /// in the paper's Table 1).
     pub fn privileged(base_velocity: bool) -> Self {
-        let mut terms = vec![term("cof_velocity", 3, scales::LIN_VEL, 0.0)];
+        let mut terms = vec![term("cof_velocity", 3, scales::LIN_VEL, 0.0, Mirror::Vector)];
         if base_velocity {
-            terms.push(term("base_lin_vel", 3, scales::LIN_VEL, 0.0));
+            terms.push(term("base_lin_vel", 3, scales::LIN_VEL, 0.0, Mirror::Vector));
         }
         terms.extend([
-            term("com_base", 3, 1.0, 0.0),
-            term("payload", 1, 1.0, 0.0),
-            term("friction", 1, 1.0, 0.0),
-            term("motor_strength", 12, 1.0, 0.0),
+            term("com_base", 3, 1.0, 0.0, Mirror::Vector),
+            term("payload", 1, 1.0, 0.0, Mirror::Invariant),
+            term("friction", 1, 1.0, 0.0, Mirror::Invariant),
+            term("motor_strength", 12, 1.0, 0.0, Mirror::PerJoint),
         ]);
         Self { name: "privileged", terms }
     }
@@ -91,17 +148,33 @@ impl ObsLayout {
     /// Manipulation & base-command policy input: proprioception, G_B, Ĝ_B, ℓ, r̂_B, last action.
     pub fn manipulation() -> Self {
         let mut terms = proprioception();
-        terms.push(term("goal_base", 3, 1.0, 0.0));
-        terms.push(term("projected_goal_base", 3, 1.0, 0.0));
-        terms.push(term("leg_state", 4, 1.0, 0.0));
-        terms.push(term("manipulation_foot_base", 3, 1.0, 0.005));
-        terms.push(term("last_action", 6, 1.0, 0.0));
+        terms.push(term("goal_base", 3, 1.0, 0.0, Mirror::Vector));
+        terms.push(term("projected_goal_base", 3, 1.0, 0.0, Mirror::Vector));
+        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg));
+        terms.push(term("manipulation_foot_base", 3, 1.0, 0.005, Mirror::Vector));
+        terms.push(term("last_action", 6, 1.0, 0.0, Mirror::ManipulationAction));
         Self { name: "manipulation", terms }
     }
 
     /// Total number of values.
     pub fn size(&self) -> usize {
         self.terms.iter().map(|t| t.size).sum()
+    }
+
+    /// The layout's left–right mirror as a signed permutation: the mirrored observation's
+    /// value `i` is `sign[i] · obs[source[i]]` (of the raw or scaled values alike: the scales
+    /// are per term, and a term maps into itself).
+    pub fn mirror(&self) -> (Vec<usize>, Vec<f32>) {
+        let (mut source, mut sign) = (Vec::with_capacity(self.size()), Vec::with_capacity(self.size()));
+        let mut off = 0;
+        for t in &self.terms {
+            for (k, s) in t.mirror.signed_permutation(t.size) {
+                source.push(off + k);
+                sign.push(s);
+            }
+            off += t.size;
+        }
+        (source, sign)
     }
 
     /// Offset and term of the block called `name`.
@@ -168,5 +241,63 @@ impl<'a> ObsWriter<'a> {
     /// Checks that every term was written.
     pub fn finish(self) {
         assert_eq!(self.term, self.layout.terms.len(), "{}: not every term was written", self.layout.name);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mirrored(layout: &ObsLayout, x: &[f32]) -> Vec<f32> {
+        let (source, sign) = layout.mirror();
+        source.iter().zip(&sign).map(|(&j, s)| s * x[j]).collect()
+    }
+
+    fn block<'a>(layout: &ObsLayout, x: &'a [f32], name: &str) -> &'a [f32] {
+        let (off, t) = layout.find(name).unwrap();
+        &x[off..off + t.size]
+    }
+
+    #[test]
+    fn every_layouts_mirror_is_a_signed_involution_within_each_term() {
+        for layout in [ObsLayout::locomotion(), ObsLayout::privileged(true), ObsLayout::manipulation()] {
+            let (source, sign) = layout.mirror();
+            assert_eq!(source.len(), layout.size());
+            let mut off = 0;
+            for t in &layout.terms {
+                for i in off..off + t.size {
+                    assert!((off..off + t.size).contains(&source[i]), "{}: {} maps out of itself", layout.name, t.name);
+                    assert_eq!(source[source[i]], i, "{}: {} is not an involution", layout.name, t.name);
+                    assert!(sign[i].abs() == 1.0 && sign[source[i]] == sign[i], "{}: {}", layout.name, t.name);
+                }
+                off += t.size;
+            }
+        }
+    }
+
+    #[test]
+    fn the_locomotion_mirror_swaps_left_and_right_and_flips_lateral_values() {
+        let layout = ObsLayout::locomotion();
+        let x: Vec<f32> = (0..layout.size()).map(|i| i as f32 + 1.0).collect();
+        let m = mirrored(&layout, &x);
+        let (b, bm) = (|n| block(&layout, &x, n), |n| block(&layout, &m, n));
+        let [gx, gy, gz] = b("projected_gravity").try_into().unwrap();
+        assert_eq!(bm("projected_gravity"), [gx, -gy, gz]);
+        let [wx, wy, wz] = b("base_ang_vel").try_into().unwrap();
+        assert_eq!(bm("base_ang_vel"), [-wx, wy, -wz], "roll and yaw rates flip, pitch rate stays");
+        let [vx, vy, yaw] = b("base_command").try_into().unwrap();
+        assert_eq!(bm("base_command"), [vx, -vy, -yaw]);
+        for name in ["joint_pos", "joint_vel", "last_action"] {
+            let (q, qm) = (b(name), bm(name));
+            // FR (0..3) ↔ FL (3..6), RR (6..9) ↔ RL (9..12); hip ab/adduction flips.
+            assert_eq!(&qm[0..3], &[-q[3], q[4], q[5]], "{name}: FR gets FL's");
+            assert_eq!(&qm[9..12], &[-q[6], q[7], q[8]], "{name}: RL gets RR's");
+        }
+        let (r, rm) = (b("foot_pos_base"), bm("foot_pos_base"));
+        assert_eq!(&rm[3..6], &[r[0], -r[1], r[2]], "FL's foot is FR's, mirrored");
+        for name in ["leg_state", "foot_contact"] {
+            let (l, lm) = (b(name), bm(name));
+            assert_eq!(lm, [l[1], l[0], l[3], l[2]], "{name}");
+        }
     }
 }

@@ -262,6 +262,11 @@ impl TrainConfig {
         self.task.validate().map_err(|e| format!("task.{e}"))?;
         validate_ppo_stage("locomotion", &self.locomotion)?;
         validate_ppo_stage("manipulation", &self.manipulation)?;
+        if self.manipulation.ppo.symmetry.active() {
+            return Err("manipulation.ppo.symmetry: only the locomotion task declares a symmetry (its leg \
+                        selection and goals are not mirrored); leave augment = false and mirror_loss = 0"
+                .into());
+        }
         let a = &self.adaptation;
         at_least("adaptation.envs", a.envs as u64, 1)?;
         at_least("adaptation.iterations", a.iterations, 1)?;
@@ -338,6 +343,10 @@ fn validate_ppo_stage(stage: &str, s: &PpoStageConfig) -> Result<(), String> {
         return Err(format!("{} must be sizes ≥ 1, got {:?}", key("network.encoder_hidden"), n.encoder_hidden));
     }
     positive(&key("network.init_std"), n.init_std)?;
+    let m = p.symmetry.mirror_loss;
+    if !(m.is_finite() && m >= 0.0) {
+        return Err(format!("{} must be ≥ 0, got {m}", key("symmetry.mirror_loss")));
+    }
     if let Some(a) = &s.std_anneal {
         let [lo, hi] = a.ramp;
         if !(0.0..=1.0).contains(&lo) || !(0.0..=1.0).contains(&hi) || lo > hi {

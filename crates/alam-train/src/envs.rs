@@ -3,10 +3,12 @@
 
 use alam_ppo::adaptation::ObsHistory;
 use alam_ppo::student::Student;
+use alam_ppo::symmetry::{SignedPermutation, Symmetry};
 use alam_ppo::{Transition, VecEnv};
 use alam_robot::{NUM_JOINTS, NUM_LEGS};
 use alam_task::{
-    LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
+    LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, Mirror,
+    ObsLayout, StepOutput,
 };
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -163,10 +165,27 @@ impl VecEnv for LocomotionEnv {
     fn action_mask(&self, out: &mut [f32]) {
         self.task.action_masks(out);
     }
+    fn symmetry(&self) -> Option<Symmetry> {
+        Some(locomotion_symmetry(self.task.layout(), self.task.privileged_layout()))
+    }
     fn step(&mut self, actions: &[f32], t: &mut Transition) {
         let out = self.task.step(actions);
         copy_transition(out, t);
         self.stats.add(out);
+    }
+}
+
+/// The locomotion task's left–right mirror (FR ↔ FL, RR ↔ RL, y → −y) on its observations,
+/// privileged observations and joint-position actions, as the learner applies it.
+pub fn locomotion_symmetry(obs: &ObsLayout, privileged: &ObsLayout) -> Symmetry {
+    let permutation = |(source, sign): (Vec<usize>, Vec<f32>)| {
+        SignedPermutation::new(source, sign).expect("the layouts' mirrors are involutions (tested)")
+    };
+    let actions = Mirror::JointAngles.signed_permutation(NUM_JOINTS).into_iter().unzip();
+    Symmetry {
+        obs: permutation(obs.mirror()),
+        privileged: permutation(privileged.mirror()),
+        actions: permutation(actions),
     }
 }
 

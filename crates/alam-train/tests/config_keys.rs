@@ -86,6 +86,7 @@ const RULES: &[(&str, Rule)] = &[
     ("locomotion.ppo.network.latent", Count),
     ("manipulation.ppo.network.latent", Any),
     ("*.ppo.network.init_std", Positive),
+    ("*.ppo.symmetry.mirror_loss", NonNegative),
     ("*.std_anneal.ramp", RangeProbability),
     ("*.std_anneal.final_std", Positive),
     ("adaptation.envs", Count),
