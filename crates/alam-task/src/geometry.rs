@@ -2,10 +2,21 @@
 //! polygon, the reachability sphere and its projected goal (§3.2.1, §3.2.2, §3.3).
 
 use alam_robot::NUM_LEGS;
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// Leg states ℓ (Table 1): `true` for a locomotion leg, `false` for the manipulation leg.
 pub type LegStates = [bool; NUM_LEGS];
+
+/// Velocity of the centroid of locomotion feet in the base frame (Table 1's v_cof).
+pub fn cof_velocity(
+    foot_vel_world: &[Vector3<f32>; NUM_LEGS],
+    base_orientation: &UnitQuaternion<f32>,
+    legs: &LegStates,
+) -> Vector3<f32> {
+    let n = legs.iter().filter(|&&l| l).count().max(1) as f32;
+    let v: Vector3<f32> = (0..NUM_LEGS).filter(|&l| legs[l]).map(|l| foot_vel_world[l]).sum::<Vector3<f32>>() / n;
+    base_orientation.inverse() * v
+}
 
 /// Centroid of locomotion feet (§3.2.1): the mean xy of the feet whose leg state is 1.
 ///

@@ -5,17 +5,18 @@
 pub mod actions;
 pub mod config;
 pub mod curriculum;
-pub mod env;
 pub mod geometry;
 pub mod goals;
 pub mod legs;
+pub mod locomotion;
+pub mod manipulation;
 pub mod obs;
 pub mod rewards;
 pub mod scripted;
+pub mod task;
 
 pub use config::TaskConfig;
-pub use env::{
-    LocomotionSnapshot, LocomotionTask, MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask, StepOutput,
-    TaskError,
-};
+pub use locomotion::{LocomotionSnapshot, LocomotionTask};
+pub use manipulation::{MANIPULATION_ACTIONS, ManipulationSnapshot, ManipulationTask};
 pub use obs::{LEG_MIRROR, Mirror, ObsLayout};
+pub use task::{StepOutput, TaskError};

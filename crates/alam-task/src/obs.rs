@@ -4,8 +4,12 @@
 
 use std::fmt;
 
-use alam_robot::NUM_LEGS;
+use alam_robot::{NUM_JOINTS, NUM_LEGS};
+use alam_sim::{EnvRng, RobotState};
+use rand::RngExt;
 use serde::Serialize;
+
+use crate::geometry::{LegStates, cof_velocity};
 
 /// One named block of an observation vector.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -242,6 +246,45 @@ impl<'a> ObsWriter<'a> {
     pub fn finish(self) {
         assert_eq!(self.term, self.layout.terms.len(), "{}: not every term was written", self.layout.name);
     }
+}
+
+/// A draw of U(−1, 1), the observation noise's shape.
+pub(crate) fn uniform_pm1(rng: &mut EnvRng) -> f32 {
+    rng.random_range(-1.0..1.0)
+}
+
+/// Writes the proprioceptive blocks (Table 1) through `w`.
+pub(crate) fn write_proprioception(w: &mut ObsWriter, s: &RobotState, q_init: &[f32; NUM_JOINTS], rng: &mut EnvRng) {
+    let mut u = || uniform_pm1(rng);
+    w.put("projected_gravity", s.projected_gravity.as_slice(), &mut u);
+    w.put("base_ang_vel", s.base_ang_vel.as_slice(), &mut u);
+    let q: [f32; NUM_JOINTS] = std::array::from_fn(|j| s.q[j] - q_init[j]);
+    w.put("joint_pos", &q, &mut u);
+    w.put("joint_vel", &s.qd, &mut u);
+    let b: [f32; NUM_LEGS] = std::array::from_fn(|l| if s.foot_contact[l] { 1.0 } else { 0.0 });
+    w.put("foot_contact", &b, &mut u);
+    let r: [f32; 12] = std::array::from_fn(|k| s.foot_pos_base[k / 3][k % 3]);
+    w.put("foot_pos_base", &r, &mut u);
+}
+
+/// ℓ as the observation writes it (1: a locomotion leg).
+pub(crate) fn leg_state_values(legs: &LegStates) -> [f32; NUM_LEGS] {
+    std::array::from_fn(|l| if legs[l] { 1.0 } else { 0.0 })
+}
+
+/// Writes the privileged blocks: v_cof, p_com,B, R.
+pub(crate) fn write_privileged(out: &mut [f32], layout: &ObsLayout, s: &RobotState, legs: &LegStates, r: [f32; 14]) {
+    let mut w = ObsWriter::new(layout, out, 0.0);
+    let mut none = || 0.0;
+    w.put("cof_velocity", cof_velocity(&s.foot_vel_world, &s.base_orientation, legs).as_slice(), &mut none);
+    if layout.find("base_lin_vel").is_some() {
+        w.put("base_lin_vel", s.base_lin_vel.as_slice(), &mut none);
+    }
+    w.put("com_base", s.com_base.as_slice(), &mut none);
+    w.put("payload", &r[0..1], &mut none);
+    w.put("friction", &r[1..2], &mut none);
+    w.put("motor_strength", &r[2..14], &mut none);
+    w.finish();
 }
 
 #[cfg(test)]
