@@ -182,6 +182,17 @@ pub fn markdown(r: &Results) -> String {
         for b in &t.by_height {
             let _ = writeln!(w, "| {:.1}–{:.1} | {} | {} |", b.from_m, b.to_m, b.goals, cm(b.mean_error_m));
         }
+        // Where the falls come from: hand-overs of the manipulation leg are a known cause.
+        let falls: Vec<_> = t.trials.iter().filter_map(|t| t.fall.as_ref()).collect();
+        let after_switch = falls.iter().filter(|f| f.since_leg_switch_s.is_some_and(|s| s <= 1.5)).count();
+        let switches: u32 = t.trials.iter().map(|t| t.leg_switches).sum();
+        let _ = writeln!(
+            w,
+            "\nChanges of the manipulation leg: {:.2} per goal; {after_switch} of the {} falls came within 1.5 s of one \
+             (each fall's last step: `fall` in `results.json`).",
+            switches as f32 / t.trials.len().max(1) as f32,
+            falls.len()
+        );
     }
     if let Some(s) = &r.shuttle {
         let _ = writeln!(w, "\n## Shuttle run (§4.4.1: `shuttle_base.png`)\n");

@@ -18,6 +18,32 @@ pub struct TrackingTrial {
     pub error_m: Option<f32>,
     /// The manipulation leg at the end.
     pub leg: String,
+    /// Changes of the manipulation leg (the nearest-hip selection) before the window ended
+    /// or the robot fell.
+    #[serde(default)]
+    pub leg_switches: u32,
+    /// Where the robot fell: its last policy step before the fall (None: it did not fall).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall: Option<FallContext>,
+}
+
+/// The robot's last policy step before a fall: what it was doing when it fell.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FallContext {
+    /// Seconds since the episode start.
+    pub time_s: f32,
+    /// The manipulation leg.
+    pub leg: String,
+    /// The base command c in force (v_x, v_y m/s, yaw rate rad/s), base frame.
+    pub command: [f32; 3],
+    /// The base's velocity (v_x, v_y m/s, yaw rate rad/s), base frame.
+    pub base_velocity: [f32; 3],
+    /// The manipulation foot in the base frame, m.
+    pub manipulation_foot_base: [f32; 3],
+    /// The manipulation foot's distance to the goal, m.
+    pub goal_distance_m: f32,
+    /// Seconds since the manipulation leg last changed (None: it never did).
+    pub since_leg_switch_s: Option<f32>,
 }
 
 /// The tracking error of goals whose height lies in `[from, to)`.
@@ -56,6 +82,11 @@ struct Tracking<'a> {
     sums: Vec<(f64, usize)>,
     fell: Vec<bool>,
     legs: Vec<usize>,
+    /// Each trial's last step not yet fallen (the fall's context once it fell).
+    last: Vec<Option<FallContext>>,
+    /// Each trial's leg changes and the step of the last one.
+    switches: Vec<(u32, Option<usize>)>,
+    dt: f32,
 }
 
 impl Trials for Tracking<'_> {
@@ -63,6 +94,7 @@ impl Trials for Tracking<'_> {
         let task = agent.task_mut();
         for i in 0..task.num_envs() {
             task.set_goal(i, self.goals[first + i]);
+            self.legs[first + i] = task.manipulation_leg(i);
         }
     }
 
@@ -74,7 +106,23 @@ impl Trials for Tracking<'_> {
             if self.fell[k] {
                 continue;
             }
-            self.legs[k] = task.manipulation_leg(i);
+            let l = task.manipulation_leg(i);
+            if l != self.legs[k] {
+                self.switches[k] = (self.switches[k].0 + 1, Some(step));
+            }
+            self.legs[k] = l;
+            let s = task.sim().state(i);
+            let (v, w) = (s.base_lin_vel, s.base_ang_vel);
+            let foot = s.foot_pos_base[l];
+            self.last[k] = Some(FallContext {
+                time_s: (step + 1) as f32 * self.dt,
+                leg: LEG_NAMES[l].to_string(),
+                command: task.base_command(i),
+                base_velocity: [v.x, v.y, w.z],
+                manipulation_foot_base: [foot.x, foot.y, foot.z],
+                goal_distance_m: foot_and_distance(task, i).1,
+                since_leg_switch_s: self.switches[k].1.map(|at| (step - at) as f32 * self.dt),
+            });
             if step >= self.window_start {
                 let s = &mut self.sums[k];
                 *s = (s.0 + foot_and_distance(task, i).1 as f64, s.1 + 1);
@@ -107,13 +155,24 @@ pub fn run(
     let n = goals.len();
     let seconds = cfg.settle_seconds + cfg.window_seconds;
     let window_start = (cfg.settle_seconds / setup.policy_dt()).round() as usize;
-    let mut exp = Tracking { goals, window_start, sums: vec![(0.0, 0); n], fell: vec![false; n], legs: vec![0; n] };
+    let mut exp = Tracking {
+        goals,
+        window_start,
+        sums: vec![(0.0, 0); n],
+        fell: vec![false; n],
+        legs: vec![0; n],
+        last: vec![None; n],
+        switches: vec![(0, None); n],
+        dt: setup.policy_dt(),
+    };
     run_batches(setup, policy, n, batch, cfg.seed, seconds, scene.as_deref_mut(), &mut exp)?;
     let trials: Vec<TrackingTrial> = (0..n)
         .map(|k| TrackingTrial {
             goal: [goals[k].x, goals[k].y, goals[k].z],
             error_m: (!exp.fell[k] && exp.sums[k].1 > 0).then(|| (exp.sums[k].0 / exp.sums[k].1 as f64) as f32),
             leg: LEG_NAMES[exp.legs[k]].to_string(),
+            leg_switches: exp.switches[k].0,
+            fall: if exp.fell[k] { exp.last[k].take() } else { None },
         })
         .collect();
     if let Some(s) = scene {

@@ -45,6 +45,7 @@ fn the_tracking_error_of_a_still_foot_is_its_known_distance_to_the_goal() {
     for (t, d) in r.trials.iter().zip(&offsets) {
         assert_eq!(t.leg, "FR", "the goal is nearest the FR hip");
         let e = t.error_m.expect("no fall");
+        assert!(t.fall.is_none() && t.leg_switches == 0, "{t:?}");
         assert!((e - d.norm()).abs() < 0.004, "error {e} m, the goal is {} m from the foot", d.norm());
     }
     let expected = offsets.iter().map(|d| d.norm()).sum::<f32>() / 3.0;
@@ -185,12 +186,43 @@ impl LocomotionActor for Collapse {
 
 struct CollapsePolicy;
 
+/// [`Collapse`] under the manipulation task: a zero a_mc, every leg folded.
+struct CollapseAgent {
+    task: alam_task::ManipulationTask,
+    a_mc: Vec<f32>,
+    loco_obs: Vec<f32>,
+    a_loc: Vec<f32>,
+}
+
+impl alam_eval::harness::Agent for CollapseAgent {
+    fn task(&self) -> &alam_task::ManipulationTask {
+        &self.task
+    }
+    fn task_mut(&mut self) -> &mut alam_task::ManipulationTask {
+        &mut self.task
+    }
+    fn step(&mut self, ended: &mut [bool]) {
+        self.task.command(&self.a_mc, &mut self.loco_obs);
+        for (j, a) in self.a_loc.iter_mut().enumerate() {
+            *a = [0.0, 40.0, -40.0][j % 3];
+        }
+        ended.copy_from_slice(&self.task.step(&self.a_loc).done);
+    }
+}
+
 impl Policy for CollapsePolicy {
     fn name(&self) -> String {
         "collapse".into()
     }
     fn attach(&self, task: alam_task::ManipulationTask) -> Result<Box<dyn alam_eval::harness::Agent>, EvalError> {
-        HoldStill.attach(task)
+        let n = task.num_envs();
+        let (a_mc, a_loc) = (vec![0.0; n * alam_task::MANIPULATION_ACTIONS], vec![0.0; n * 12]);
+        Ok(Box::new(CollapseAgent {
+            a_mc,
+            loco_obs: vec![0.0; n * alam_task::ObsLayout::locomotion().size()],
+            a_loc,
+            task,
+        }))
     }
     fn locomotion(&self, _: usize) -> Result<Box<dyn LocomotionActor>, EvalError> {
         Ok(Box::new(Collapse))
@@ -229,4 +261,22 @@ fn the_locomotion_eval_of_known_policies() {
     assert_eq!(fall.four_leg.fall_rate, 1.0, "{fall:?}");
     assert!(fall.four_leg.mean_survival_s < 3.0);
     assert!(fall.episodes.iter().all(|e| e.fell && e.seconds < 3.0), "{:?}", fall.episodes);
+}
+
+#[test]
+fn a_tracking_trial_that_falls_says_when_and_how() {
+    let s = setup();
+    let foot = fr_foot(&s);
+    let goals = vec![foot + Vector3::new(0.1, -0.1, 0.1); 2];
+    let cfg = TrackingConfig { seed: 0, goals: 2, settle_seconds: 2.0, window_seconds: 0.5 };
+    let r = tracking::run(&s, &CollapsePolicy, &cfg, &goals, 2, None).unwrap();
+    assert_eq!(r.falls, 2);
+    for t in &r.trials {
+        assert!(t.error_m.is_none(), "{t:?}");
+        let f = t.fall.as_ref().expect("a fall has its context");
+        assert!(f.time_s > 0.0 && f.time_s < 2.0, "{f:?}");
+        assert_eq!(f.leg, "FR");
+        assert_eq!(f.command, [0.0; 3], "a zero a_cmd asks for no motion");
+        assert!(f.since_leg_switch_s.is_none() && t.leg_switches == 0, "{t:?}");
+    }
 }

@@ -179,6 +179,12 @@ impl ManipulationTask {
         self.core.envs[i].goal_world
     }
 
+    /// Env `i`'s base command c in force (what a_cmd asked, or zero while
+    /// [`Self::set_zero_base_command`] holds), base frame.
+    pub fn base_command(&self, i: usize) -> [f32; 3] {
+        self.core.envs[i].command
+    }
+
     /// Env `i`'s manipulation leg.
     pub fn manipulation_leg(&self, i: usize) -> usize {
         self.core.envs[i].manipulation_leg
