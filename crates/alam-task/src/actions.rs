@@ -74,4 +74,17 @@ impl CommandRanges {
             (a_cmd[k] * half).clamp(r[k][0], r[k][1])
         })
     }
+
+    /// The command in force after one policy step of `dt` s from `current` toward `target`,
+    /// each component moving at most half its range per `slew_seconds` (0: `target` at once).
+    pub fn slew(&self, current: [f32; 3], target: [f32; 3], slew_seconds: f32, dt: f32) -> [f32; 3] {
+        if slew_seconds <= 0.0 {
+            return target;
+        }
+        let r = [self.lin_vel_x, self.lin_vel_y, self.yaw_rate];
+        std::array::from_fn(|k| {
+            let step = 0.5 * (r[k][1] - r[k][0]).abs() * dt / slew_seconds;
+            current[k] + (target[k] - current[k]).clamp(-step, step)
+        })
+    }
 }

@@ -35,6 +35,10 @@ pub struct TaskConfig {
     /// Locomotion task: seconds over which the base command in force moves linearly from its
     /// value to a newly drawn one (from rest at an episode's start); 0: at once, as the paper.
     pub command_ramp_seconds: f32,
+    /// Manipulation task: seconds the base command c may take, at the fastest, to cross half
+    /// of each command range (a slew limit on what a_cmd asks, from rest at an episode's
+    /// start); 0: c follows a_cmd at once, as the paper.
+    pub command_slew_seconds: f32,
     /// Locomotion training: the scripted manipulation leg.
     pub scripted_leg: ScriptedLegConfig,
     /// Locomotion training: the scripted leg's reach by training progress.
@@ -79,6 +83,7 @@ impl Default for TaskConfig {
             commands: CommandRanges::default(),
             command_resample_seconds: 10.0,
             command_ramp_seconds: 0.0,
+            command_slew_seconds: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
             random_initial_episode_length: true,
@@ -114,6 +119,7 @@ impl TaskConfig {
         pos("action_scale", self.action_scale)?;
         pos("command_resample_seconds", self.command_resample_seconds)?;
         non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
+        non_negative("command_slew_seconds", self.command_slew_seconds)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
         range("goals.height", self.goals.height)?;

@@ -239,7 +239,8 @@ impl ManipulationTask {
                     let mut act = [0.0; MANIPULATION_ACTIONS];
                     act.copy_from_slice(a);
                     e.history.push_action(act);
-                    e.command = if zero_base_command { [0.0; 3] } else { cfg.commands.command_from_action(&a[3..6]) };
+                    let asked = if zero_base_command { [0.0; 3] } else { cfg.commands.command_from_action(&a[3..6]) };
+                    e.command = cfg.commands.slew(e.command, asked, cfg.command_slew_seconds, cfg.policy_dt());
                     let l = e.manipulation_leg;
                     let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
                     e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);

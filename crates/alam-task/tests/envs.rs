@@ -371,6 +371,35 @@ fn goal_progress_sums_to_the_distance_the_foot_closed() {
 }
 
 #[test]
+fn a_slew_limit_moves_the_base_command_toward_a_cmd_at_its_rate() {
+    let mut cfg = quiet_config();
+    cfg.command_slew_seconds = 0.5;
+    let mut task = ManipulationTask::new(model(), cfg.clone(), 1, 4, Some(1)).unwrap();
+    let mut loco_obs = vec![0.0; ObsLayout::locomotion().size()];
+    // a_cmd asks for (1, −0.6, 0.5): the full forward and rightward speeds, half the yaw rate.
+    let a_mc = [0.0, 0.0, 0.0, 1.0, -1.0, 0.5];
+    let dt = cfg.policy_dt();
+    // Half of each range per 0.5 s: 1 m/s, 0.6 m/s and 1 rad/s per 0.5 s.
+    let rate = [1.0 / 0.5, 0.6 / 0.5, 1.0 / 0.5];
+    // 30 steps (0.6 s): each component reaches a_cmd's value by 0.5 s and holds it.
+    for k in 1..=30 {
+        task.command(&a_mc, &mut loco_obs);
+        let t = k as f32 * dt;
+        let expected = [(rate[0] * t).min(1.0), -(rate[1] * t).min(0.6), (rate[2] * t).min(0.5)];
+        let c = task.base_command(0);
+        for j in 0..3 {
+            assert!((c[j] - expected[j]).abs() < 1e-4, "step {k}: {c:?}, expected {expected:?}");
+        }
+        let a_loc = vec![0.0; 12];
+        task.step(&a_loc);
+    }
+    // Without the limit the command is a_cmd's at once.
+    let mut at_once = ManipulationTask::new(model(), quiet_config(), 1, 4, Some(1)).unwrap();
+    at_once.command(&a_mc, &mut loco_obs);
+    assert_eq!(at_once.base_command(0), [1.0, -0.6, 0.5]);
+}
+
+#[test]
 fn a_forced_zero_base_command_overrides_a_cmd_and_a_moved_goal_keeps_its_leg() {
     let mut task = ManipulationTask::new(model(), quiet_config(), 1, 4, Some(1)).unwrap();
     let loco = ObsLayout::locomotion();
