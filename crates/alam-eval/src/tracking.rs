@@ -116,7 +116,8 @@ impl Trials for Tracking<'_> {
             let foot = s.foot_pos_base[l];
             self.last[k] = Some(FallContext {
                 time_s: (step + 1) as f32 * self.dt,
-                leg: LEG_NAMES[l].to_string(),
+                // Named when the trial's result is written (no allocation per step).
+                leg: String::new(),
                 command: task.base_command(i),
                 base_velocity: [v.x, v.y, w.z],
                 manipulation_foot_base: [foot.x, foot.y, foot.z],
@@ -172,7 +173,10 @@ pub fn run(
             error_m: (!exp.fell[k] && exp.sums[k].1 > 0).then(|| (exp.sums[k].0 / exp.sums[k].1 as f64) as f32),
             leg: LEG_NAMES[exp.legs[k]].to_string(),
             leg_switches: exp.switches[k].0,
-            fall: if exp.fell[k] { exp.last[k].take() } else { None },
+            fall: exp.last[k]
+                .take()
+                .filter(|_| exp.fell[k])
+                .map(|f| FallContext { leg: LEG_NAMES[exp.legs[k]].into(), ..f }),
         })
         .collect();
     if let Some(s) = scene {
