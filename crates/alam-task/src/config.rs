@@ -39,6 +39,11 @@ pub struct TaskConfig {
     /// of each command range (a slew limit on what a_cmd asks, from rest at an episode's
     /// start); 0: c follows a_cmd at once, as the paper.
     pub command_slew_seconds: f32,
+    /// Manipulation task: seconds a leg holds its stance after it takes the manipulation role
+    /// (at an episode's start and at each change of leg) before a_man moves it, as stage 1's
+    /// scripted leg does (`scripted_leg.hold_seconds`); 0: a_man moves it from the first step,
+    /// as the paper.
+    pub manipulation_hold_seconds: f32,
     /// Locomotion training: the scripted manipulation leg.
     pub scripted_leg: ScriptedLegConfig,
     /// Locomotion training: the scripted leg's reach by training progress.
@@ -84,6 +89,7 @@ impl Default for TaskConfig {
             command_resample_seconds: 10.0,
             command_ramp_seconds: 0.0,
             command_slew_seconds: 0.0,
+            manipulation_hold_seconds: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
             random_initial_episode_length: true,
@@ -120,6 +126,7 @@ impl TaskConfig {
         pos("command_resample_seconds", self.command_resample_seconds)?;
         non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
         non_negative("command_slew_seconds", self.command_slew_seconds)?;
+        non_negative("manipulation_hold_seconds", self.manipulation_hold_seconds)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
         range("goals.height", self.goals.height)?;

@@ -34,6 +34,9 @@ struct ManipulationEpisode {
     command: [f32; 3],
     /// Manipulation leg joint targets chosen by the last action.
     manip_target: [f32; 3],
+    /// Seconds since the manipulation leg took its role (`manipulation_hold_seconds`).
+    #[serde(default)]
+    role_seconds: f32,
     /// The locomotion policy's last action (masked), for its observation.
     loco_action: [f32; NUM_JOINTS],
     history: History<MANIPULATION_ACTIONS>,
@@ -88,6 +91,7 @@ impl ManipulationTask {
             legs: [true; NUM_LEGS],
             command: [0.0; 3],
             manip_target: [0.0; 3],
+            role_seconds: 0.0,
             loco_action: [0.0; NUM_JOINTS],
             history: History::new(s),
             goal_distance: 0.0,
@@ -243,7 +247,10 @@ impl ManipulationTask {
                     e.command = cfg.commands.slew(e.command, asked, cfg.command_slew_seconds, cfg.policy_dt());
                     let l = e.manipulation_leg;
                     let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
-                    e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);
+                    // Until its stance hold is over the leg stays where it took the role.
+                    if e.role_seconds >= cfg.manipulation_hold_seconds {
+                        e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);
+                    }
                     let mut w = ObsWriter::new(loco_layout, o, cfg.obs_noise);
                     write_proprioception(&mut w, s, q_init, &mut e.rng);
                     let mut none = || 0.0;
@@ -264,6 +271,7 @@ impl ManipulationTask {
         for (i, e) in envs.iter_mut().enumerate() {
             let a = &a_loc[i * NUM_JOINTS..(i + 1) * NUM_JOINTS];
             e.loco_action = select_locomotion_action(a, &e.legs);
+            e.role_seconds += cfg.policy_dt();
             targets[i] =
                 compose_targets(a, &e.legs, cfg.action_scale, q_init, Some((e.manipulation_leg, e.manip_target)));
         }
@@ -336,6 +344,7 @@ fn update_leg(e: &mut ManipulationEpisode, s: &RobotState, kin: &[LegKinematics;
     if leg != e.manipulation_leg {
         e.manipulation_leg = leg;
         e.legs = leg_states(Some(leg));
+        e.role_seconds = 0.0;
         // The new manipulation leg holds where it is until the policy moves it.
         e.manip_target = [s.q[3 * leg], s.q[3 * leg + 1], s.q[3 * leg + 2]];
     }

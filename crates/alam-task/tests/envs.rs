@@ -522,3 +522,29 @@ fn restored_snapshots_of_both_tasks_go_on_bit_identically() {
         assert_eq!(manip_step(&mut through, s), manip_step(&mut resumed, s), "manipulation step {s}");
     }
 }
+
+#[test]
+fn a_stance_hold_keeps_the_manipulation_leg_still_until_it_is_over() {
+    // The manipulation foot's travel in the base frame over `steps` policy steps of a_man = 0.6.
+    let travel = |hold: f32, steps: usize| {
+        let cfg = TaskConfig { manipulation_hold_seconds: hold, ..quiet_config() };
+        let mut task = ManipulationTask::new(model(), cfg, 1, 5, Some(1)).unwrap();
+        let mut loco_obs = vec![0.0; ObsLayout::locomotion().size()];
+        let leg = task.manipulation_leg(0);
+        let start = task.sim().state(0).foot_pos_base[leg];
+        for _ in 0..steps {
+            task.command(&[0.6, 0.6, -0.6, 0.0, 0.0, 0.0], &mut loco_obs);
+            assert!(!task.step(&[0.0; 12]).done[0]);
+        }
+        assert_eq!(task.manipulation_leg(0), leg, "the goal keeps its leg");
+        (task.sim().state(0).foot_pos_base[leg] - start).norm()
+    };
+    // 0.3 s = 15 policy steps: after 12 the held foot has only settled under the trunk's
+    // weight (≈ 4 cm), the free one has gone ≈ 30 cm.
+    let (held, free) = (travel(0.3, 12), travel(0.0, 12));
+    assert!(held < 0.06, "held foot moved {held} m");
+    assert!(free > 0.2, "free foot moved only {free} m");
+    // Once the hold is over a_man moves it.
+    let after = travel(0.3, 30);
+    assert!(after > 0.2, "after the hold the foot moved only {after} m");
+}

@@ -16,6 +16,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.command_resample_seconds", Positive),
     ("task.command_ramp_seconds", NonNegative),
     ("task.command_slew_seconds", NonNegative),
+    ("task.manipulation_hold_seconds", NonNegative),
     ("task.negative_reward_sigma", NonNegative),
     ("task.termination_penalty", NonPositive),
     ("task.sim.dt", Positive),
