@@ -283,6 +283,9 @@ pub fn export_run(
         "default_joint_positions": default_joint_pose(),
         "joint_targets": "q_target = default_joint_positions + action_scale × actions for the locomotion legs; the manipulation leg's joints follow a_man (see README)",
         "leg_selection": task.leg_selection,
+        "leg_hysteresis_m": task.leg_hysteresis,
+        "manipulation_hold_seconds": task.manipulation_hold_seconds,
+        "command_slew_seconds": task.command_slew_seconds,
         "command_ranges": task.commands,
         "locomotion": {
             "onnx": "locomotion.onnx",
