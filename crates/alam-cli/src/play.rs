@@ -269,8 +269,8 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     use alam_ppo::VecEnv;
     let dir = alam_train::RunDir::new(run.to_path_buf());
     anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
-    let alam_train::export::TrainedPolicies { locomotion, manipulation, config } =
-        alam_train::export::TrainedPolicies::load(&dir, a.envs)?;
+    let alam_train::trained::TrainedPolicies { locomotion, manipulation, config } =
+        alam_train::trained::TrainedPolicies::load(&dir, a.envs)?;
     let mut task_cfg = config.task.watched();
     task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
     let model = Arc::new(model);
@@ -301,7 +301,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
         }
         done = step + 1;
         env.observe(&mut obs, &mut none);
-        alam_train::export::mean_actions(&manipulation, &obs, &mut actions);
+        alam_train::trained::mean_actions(&manipulation, &obs, &mut actions);
         // Measured after the step; an env whose episode ended has already restarted.
         env.step(&actions, &mut transition);
         let t = (step + 1) as f64 * policy_dt;

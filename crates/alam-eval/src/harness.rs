@@ -11,7 +11,7 @@ use alam_ppo::{Runner, Transition, VecEnv};
 use alam_robot::{NUM_JOINTS, RobotModel};
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ManipulationTask, TaskConfig};
 use alam_train::envs::{LocomotionEnv, ManipulationEnv};
-use alam_train::export::{TrainedPolicies, load_runner, mean_actions};
+use alam_train::trained::{TrainedPolicies, load_runner, mean_actions};
 use alam_train::{RunDir, Stage};
 use nalgebra::Vector3;
 

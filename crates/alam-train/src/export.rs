@@ -13,13 +13,13 @@ use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
 use alam_robot::{LEG_NAMES, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ObsLayout};
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Tensor;
 use serde_json::{Value, json};
 
 use crate::config::TrainConfig;
 use crate::envs::LocomotionEnv;
-use crate::pipeline::Stage;
 use crate::run::{RunDir, write_atomically};
+use crate::trained::{LoadError, TrainedPolicies, mean_actions};
 
 /// Errors of an export.
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +30,9 @@ pub enum ExportError {
     /// A checkpoint could not be read.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The trained run could not be loaded.
+    #[error(transparent)]
+    Load(#[from] LoadError),
     /// Writing failed.
     #[error("{path}: {source}")]
     Io {
@@ -47,43 +50,6 @@ pub struct Formats {
     pub onnx: bool,
     /// safetensors weights.
     pub safetensors: bool,
-}
-
-/// The two trained policies of a run, ready to run or export.
-pub struct TrainedPolicies {
-    /// The locomotion policy on ẑ.
-    pub locomotion: Student,
-    /// The manipulation & base-command policy (its runner holds the normaliser).
-    pub manipulation: Runner,
-    /// The run's config.
-    pub config: TrainConfig,
-}
-
-impl TrainedPolicies {
-    /// Loads a finished run's policies for `envs` envs.
-    pub fn load(run: &RunDir, envs: usize) -> Result<Self, ExportError> {
-        let config = run.config().map_err(|e| ExportError::Run(e.to_string()))?;
-        let need = |stage| run.require_final(stage).map_err(ExportError::Run);
-        let locomotion = Student::from_checkpoints(&need(Stage::Locomotion)?, &need(Stage::Adaptation)?, envs)?;
-        let manipulation = Runner::from_checkpoint(&need(Stage::Manipulation)?, envs, Device::flex().autodiff())?;
-        Ok(Self { locomotion, manipulation, config })
-    }
-}
-
-/// A PPO stage's policy (e.g. stage 1's teacher, on privileged observations) from its
-/// checkpoint `dir`, for `envs` envs.
-pub fn load_runner(dir: &Path, envs: usize) -> Result<Runner, CheckpointError> {
-    Runner::from_checkpoint(dir, envs, Device::flex().autodiff())
-}
-
-/// Mean actions of a policy without privileged inputs from raw observations.
-pub fn mean_actions(runner: &Runner, obs: &[f32], actions: &mut [f32]) {
-    let mut x = obs.to_vec();
-    if let Some(nz) = &runner.obs_normalizer {
-        nz.normalize(&mut x);
-    }
-    let ones = vec![1.0; actions.len()];
-    runner.ppo.act_mean(&x, &[], &ones, actions);
 }
 
 /// The locomotion graph: `obs` [N, 65] raw and `history` [N, H, 65] (normalised, zeros at an

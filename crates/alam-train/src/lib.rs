@@ -9,7 +9,8 @@ pub mod export;
 pub mod metrics;
 pub mod pipeline;
 pub mod run;
+pub mod trained;
 
 pub use config::{ConfigError, TrainConfig};
-pub use pipeline::{IterationReport, Progress, SavedCheckpoint, Stage, TrainError, TrainOptions, TrainOutcome, train};
-pub use run::RunDir;
+pub use pipeline::{IterationReport, Progress, SavedCheckpoint, TrainError, TrainOptions, TrainOutcome, train};
+pub use run::{RunDir, Stage};

@@ -23,49 +23,10 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::config::{PpoStageConfig, TrainConfig};
+use crate::config::{AdaptationStageConfig, PpoStageConfig, TrainConfig};
 use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv, Resumable};
 use crate::metrics;
-use crate::run::{RunDir, read_env_state, write_env_state};
-
-/// A training stage.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Stage 1: locomotion policy with the privileged encoder.
-    Locomotion,
-    /// Stage 2: history adaptation module.
-    Adaptation,
-    /// Stage 3: manipulation & base-command policy.
-    Manipulation,
-}
-
-impl Stage {
-    /// Every stage, in order.
-    pub const ALL: [Stage; 3] = [Stage::Locomotion, Stage::Adaptation, Stage::Manipulation];
-
-    /// The stage's name (also its folder in the run).
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Locomotion => "locomotion",
-            Stage::Adaptation => "adaptation",
-            Stage::Manipulation => "manipulation",
-        }
-    }
-
-    /// Parses a stage name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|s| s.name() == name)
-    }
-
-    /// The stages whose final checkpoints this one builds on.
-    pub fn earlier(self) -> &'static [Stage] {
-        &Self::ALL[..self as usize]
-    }
-
-    fn index(self) -> u64 {
-        self as u64
-    }
-}
+use crate::run::{RunDir, Stage, read_env_state, write_env_state};
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -429,72 +390,148 @@ struct AdaptationEnvState<S> {
     fresh: Vec<bool>,
 }
 
-/// A PPO stage: iterate, log, checkpoint (with the envs' state), stop on request.
-/// Returns the iteration it stopped at, if stopped early.
-fn ppo_stage<E: VecEnv + Stats + Resumable>(
+/// What one stage's loop drives: a learner, its envs and what it logs.
+trait StageLoop {
+    /// Iterations done.
+    fn iteration(&self) -> u64;
+    /// Loads the checkpoint at `path` (after `iteration`); false: it holds no env state and
+    /// the envs restart.
+    fn resume(&mut self, path: &Path, iteration: u64) -> Result<bool, TrainError>;
+    /// One iteration: its log record and summary line (the loop adds the ETA).
+    fn iterate(&mut self) -> (Value, String);
+    /// After an iteration is logged (scenes).
+    fn logged(&self, _ctx: &Context, _iteration: u64) -> Result<(), TrainError> {
+        Ok(())
+    }
+    /// Writes a periodic checkpoint with the envs' state into `dir`.
+    fn save_checkpoint(&self, dir: &Path) -> Result<(), TrainError>;
+    /// Writes the stage's result into `dir`.
+    fn save_final(&self, dir: &Path) -> Result<(), TrainError>;
+    /// After a checkpoint (not the one of a stop) is written (checkpoint evals).
+    fn saved(&self, _ctx: &mut Context, _iteration: u64, _dir: &Path) -> Result<(), TrainError> {
+        Ok(())
+    }
+}
+
+/// A stage: resume from its newest checkpoint, iterate, log, checkpoint (with the envs' state
+/// every `save_every` iterations), stop on request. Returns the iteration it stopped at, if
+/// stopped early.
+fn run_stage(
     ctx: &mut Context,
     stage: Stage,
-    s: &PpoStageConfig,
-    // Builds the envs for a seed, their first episodes under the curriculum at a progress.
-    // Called once; again only to resume from a checkpoint without env state.
-    make_env: impl Fn(u64, f32) -> Result<E, TrainError>,
-    term_names: &[&str],
-    scene: impl Fn(&Context, &Runner) -> Result<(), TrainError>,
-    // Stage 3: the locomotion and adaptation checkpoints it runs on (for checkpoint evals).
-    runs_on: Option<(&Path, &Path)>,
+    total: u64,
+    save_every: u64,
+    schema: &Value,
+    l: &mut impl StageLoop,
 ) -> Result<Option<u64>, TrainError> {
     let run = ctx.opts.run.clone();
-    let seed = ctx.cfg.seed;
-    let mut env = make_env(stage_seed(seed, stage, 0), 0.0)?;
-    let mut runner = Runner::new(
-        &env,
-        s.ppo.clone(),
-        s.normalize_observations,
-        learner_seed(seed, stage),
-        Device::flex().autodiff(),
-    );
-    let total = s.iterations;
-    let progress = |it: u64| it as f32 / total as f32;
-    let mut windows = BalanceWindows::new(BALANCE_WINDOW);
     if let Some((it, path)) = run.latest_checkpoint(stage) {
-        runner.load(&path)?;
-        let invalid = |why: String| CheckpointError::Invalid { path: path.clone(), why };
-        match read_env_state::<PpoEnvState<E::Snapshot>>(&path)? {
+        let restart = if l.resume(&path, it)? { "" } else { " (no env state: the envs restart)" };
+        ctx.say(&format!("{}: resumed from {}{restart}", stage.name(), path.display()));
+    }
+    let topic = format!("/train/{}", stage.name());
+    let start = l.iteration();
+    ctx.progress.stage_begin(stage, start, total);
+    let started = Instant::now();
+    while l.iteration() < total {
+        let (record, summary) = l.iterate();
+        let it = l.iteration();
+        ctx.log.log_json(&topic, schema, &record, now());
+        let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
+        let line = format!("{summary} · ETA {}", format_seconds(eta));
+        ctx.log.log_text(&line, false, now());
+        ctx.progress.iteration(&IterationReport { stage, iteration: it, total, line, record: &record });
+        ctx.log.flush()?;
+        l.logged(ctx, it)?;
+        let stopping = ctx.opts.stop.load(Ordering::SeqCst);
+        if it < total && (it.is_multiple_of(save_every) || stopping) {
+            let dir = run.checkpoint(stage, it);
+            l.save_checkpoint(&dir)?;
+            run.keep_env_state_only_in(stage, &dir);
+            if stopping {
+                return Ok(Some(it));
+            }
+            l.saved(ctx, it, &dir)?;
+        }
+    }
+    let dir = run.final_checkpoint(stage);
+    l.save_final(&dir)?;
+    l.saved(ctx, total, &dir)?;
+    Ok(None)
+}
+
+/// A PPO stage's loop (stages 1 and 3).
+struct PpoLoop<'a, E, M, S> {
+    stage: Stage,
+    s: &'a PpoStageConfig,
+    env: E,
+    runner: Runner,
+    windows: BalanceWindows,
+    // Builds the envs for a seed, their first episodes under the curriculum at a progress.
+    // Called once; again only to resume from a checkpoint without env state.
+    make_env: M,
+    term_names: &'a [&'a str],
+    scene: S,
+    // Stage 3: the locomotion and adaptation checkpoints it runs on (for checkpoint evals).
+    runs_on: Option<(&'a Path, &'a Path)>,
+    seed: u64,
+    policy_dt: f64,
+}
+
+impl<E, M, S> PpoLoop<'_, E, M, S> {
+    fn progress(&self, iteration: u64) -> f32 {
+        iteration as f32 / self.s.iterations as f32
+    }
+
+    fn batch(&self) -> u64 {
+        (self.s.envs * self.s.ppo.steps_per_env) as u64
+    }
+}
+
+impl<E, M, S> StageLoop for PpoLoop<'_, E, M, S>
+where
+    E: VecEnv + Stats + Resumable,
+    M: Fn(u64, f32) -> Result<E, TrainError>,
+    S: Fn(&Context, &Runner) -> Result<(), TrainError>,
+{
+    fn iteration(&self) -> u64 {
+        self.runner.iteration
+    }
+
+    fn resume(&mut self, path: &Path, it: u64) -> Result<bool, TrainError> {
+        self.runner.load(path)?;
+        let invalid = |why: String| CheckpointError::Invalid { path: path.to_path_buf(), why };
+        match read_env_state::<PpoEnvState<E::Snapshot>>(path)? {
             Some(saved) => {
-                env.restore(saved.envs).map_err(invalid)?;
-                runner.restore_rollout_state(saved.rollout).map_err(invalid)?;
-                windows = saved.windows;
-                ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
+                self.env.restore(saved.envs).map_err(invalid)?;
+                self.runner.restore_rollout_state(saved.rollout).map_err(invalid)?;
+                self.windows = saved.windows;
+                Ok(true)
             }
             None => {
-                env = make_env(stage_seed(seed, stage, it), progress(it))?;
-                runner.reset_episodes();
-                ctx.say(&format!("{}: resumed from {} (no env state: the envs restart)", stage.name(), path.display()));
+                self.env = (self.make_env)(stage_seed(self.seed, self.stage, it), self.progress(it))?;
+                self.runner.reset_episodes();
+                Ok(false)
             }
         }
     }
-    let (topic, schema) = (format!("/train/{}", stage.name()), metrics::ppo_schema(stage.name(), term_names));
-    let start = runner.iteration;
-    let batch = (s.envs * s.ppo.steps_per_env) as u64;
-    ctx.progress.stage_begin(stage, start, total);
-    let started = Instant::now();
-    let policy_dt = ctx.cfg.task.policy_dt() as f64;
-    while runner.iteration < total {
-        let schedule = env.set_progress(progress(runner.iteration));
-        if let Some(ceiling) = s.std_ceiling(progress(runner.iteration)) {
-            runner.ppo.cap_action_std(ceiling);
+
+    fn iterate(&mut self) -> (Value, String) {
+        let progress = self.progress(self.runner.iteration);
+        let schedule = self.env.set_progress(progress);
+        if let Some(ceiling) = self.s.std_ceiling(progress) {
+            self.runner.ppo.cap_action_std(ceiling);
         }
-        let st = runner.iterate(&mut env);
-        let ep = env.take_stats();
-        windows.add(&ep.ended);
-        let it = runner.iteration;
-        let record = metrics::ppo_record(stage.name(), &st, &ep, &windows, term_names, it * batch, policy_dt, schedule);
-        ctx.log.log_json(&topic, &schema, &record, now());
-        let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
+        let st = self.runner.iterate(&mut self.env);
+        let ep = self.env.take_stats();
+        self.windows.add(&ep.ended);
+        let (it, total, windows) = (self.runner.iteration, self.s.iterations, &self.windows);
+        let name = self.stage.name();
+        let env_steps = it * self.batch();
+        let record = metrics::ppo_record(name, &st, &ep, windows, self.term_names, env_steps, self.policy_dt, schedule);
         let busy = st.rollout_seconds + st.update_seconds;
         let line = format!(
-            "{} {it}/{total} · reward/step {:+.3e} · ep len {}{} · falls 3-leg {} [{}] 4-leg {} · <0 {:.0}% · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%) · ETA {}",
-            stage.name(),
+            "{name} {it}/{total} · reward/step {:+.3e} · ep len {}{} · falls 3-leg {} [{}] 4-leg {} · <0 {:.0}% · {:.0} steps/s (sim {:.0}% · act {:.0}% · update {:.0}%)",
             st.mean_step_reward,
             st.mean_episode_length.map_or("–".into(), |l| format!("{l:.0}")),
             ep.mean_goal_distance().map_or(String::new(), |d| format!(" · foot–goal {d:.2} m")),
@@ -506,43 +543,124 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
             100.0 * (st.rollout_seconds - st.inference_seconds) / busy,
             100.0 * st.inference_seconds / busy,
             100.0 * st.update_seconds / busy,
-            format_seconds(eta),
         );
-        ctx.log.log_text(&line, false, now());
-        ctx.progress.iteration(&IterationReport { stage, iteration: it, total, line, record: &record });
-        ctx.log.flush()?;
-        if ctx.cfg.log.scene_every > 0 && it.is_multiple_of(ctx.cfg.log.scene_every) {
-            scene(ctx, &runner)?;
-        }
-        let stopping = ctx.opts.stop.load(Ordering::SeqCst);
-        if it < total && (it.is_multiple_of(s.save_every) || stopping) {
-            let dir = run.checkpoint(stage, it);
-            let saved = PpoEnvState { envs: env.snapshot(), rollout: runner.rollout_state(), windows: windows.clone() };
-            runner.save_with(&dir, |partial| write_env_state(partial, &saved))?;
-            run.keep_env_state_only_in(stage, &dir);
-            if stopping {
-                return Ok(Some(it));
+        (record, line)
+    }
+
+    fn logged(&self, ctx: &Context, it: u64) -> Result<(), TrainError> {
+        let every = ctx.cfg.log.scene_every;
+        if every > 0 && it.is_multiple_of(every) { (self.scene)(ctx, &self.runner) } else { Ok(()) }
+    }
+
+    fn save_checkpoint(&self, dir: &Path) -> Result<(), TrainError> {
+        let saved = PpoEnvState {
+            envs: self.env.snapshot(),
+            rollout: self.runner.rollout_state(),
+            windows: self.windows.clone(),
+        };
+        Ok(self.runner.save_with(dir, |partial| write_env_state(partial, &saved))?)
+    }
+
+    fn save_final(&self, dir: &Path) -> Result<(), TrainError> {
+        Ok(self.runner.save(dir)?)
+    }
+
+    fn saved(&self, ctx: &mut Context, iteration: u64, dir: &Path) -> Result<(), TrainError> {
+        let (stage, runs_on, env_steps) = (self.stage, self.runs_on, iteration * self.batch());
+        ctx.checkpoint_eval(SavedCheckpoint { stage, iteration, env_steps, dir, runs_on })
+    }
+}
+
+/// A PPO stage (see [`run_stage`]).
+fn ppo_stage<E: VecEnv + Stats + Resumable>(
+    ctx: &mut Context,
+    stage: Stage,
+    s: &PpoStageConfig,
+    make_env: impl Fn(u64, f32) -> Result<E, TrainError>,
+    term_names: &[&str],
+    scene: impl Fn(&Context, &Runner) -> Result<(), TrainError>,
+    runs_on: Option<(&Path, &Path)>,
+) -> Result<Option<u64>, TrainError> {
+    let seed = ctx.cfg.seed;
+    let env = make_env(stage_seed(seed, stage, 0), 0.0)?;
+    let runner =
+        Runner::new(&env, s.ppo.clone(), s.normalize_observations, learner_seed(seed, stage), Device::flex().autodiff());
+    let policy_dt = ctx.cfg.task.policy_dt() as f64;
+    let windows = BalanceWindows::new(BALANCE_WINDOW);
+    let mut l = PpoLoop { stage, s, env, runner, windows, make_env, term_names, scene, runs_on, seed, policy_dt };
+    let schema = metrics::ppo_schema(stage.name(), term_names);
+    run_stage(ctx, stage, s.iterations, s.save_every, &schema, &mut l)
+}
+
+/// Stage 2's loop: the adaptation module φ regressing the frozen teacher's latent.
+struct AdaptationLoop<'a, M> {
+    a: &'a AdaptationStageConfig,
+    teacher: Runner,
+    trainer: AdaptationTrainer,
+    env: LocomotionEnv,
+    // Builds the envs for a seed (again only to resume from a checkpoint without env state).
+    make_env: M,
+    seed: u64,
+}
+
+impl<M: Fn(u64) -> Result<LocomotionEnv, TrainError>> StageLoop for AdaptationLoop<'_, M> {
+    fn iteration(&self) -> u64 {
+        self.trainer.iteration
+    }
+
+    fn resume(&mut self, path: &Path, it: u64) -> Result<bool, TrainError> {
+        self.trainer.load(path)?;
+        let invalid = |why: String| CheckpointError::Invalid { path: path.to_path_buf(), why };
+        match read_env_state::<AdaptationEnvState<<LocomotionEnv as Resumable>::Snapshot>>(path)? {
+            Some(saved) => {
+                self.env.restore(saved.envs).map_err(invalid)?;
+                self.trainer.restore_histories(saved.history, saved.fresh).map_err(invalid)?;
+                Ok(true)
             }
-            ctx.checkpoint_eval(SavedCheckpoint { stage, iteration: it, env_steps: it * batch, dir: &dir, runs_on })?;
+            None => {
+                self.env = (self.make_env)(stage_seed(self.seed, Stage::Adaptation, it))?;
+                Ok(false)
+            }
         }
     }
-    let dir = run.final_checkpoint(stage);
-    runner.save(&dir)?;
-    ctx.checkpoint_eval(SavedCheckpoint { stage, iteration: total, env_steps: total * batch, dir: &dir, runs_on })?;
-    Ok(None)
+
+    fn iterate(&mut self) -> (Value, String) {
+        let a = self.a;
+        let batch = (a.envs * a.steps_per_iteration) as u64;
+        let t = Instant::now();
+        let loss = self.teacher.adapt(&mut self.env, &mut self.trainer, a.steps_per_iteration);
+        let sps = batch as f64 / t.elapsed().as_secs_f64();
+        self.trainer.iteration += 1;
+        let it = self.trainer.iteration;
+        let ep = self.env.take_stats();
+        let record = metrics::adaptation_record(it, loss, &ep, sps, it * batch);
+        let total = a.iterations;
+        let line = format!("adaptation {it}/{total} · ‖ẑ − z‖² {loss:.5} · falls {} · {sps:.0} steps/s", percent(ep.fall_rate()));
+        (record, line)
+    }
+
+    fn save_checkpoint(&self, dir: &Path) -> Result<(), TrainError> {
+        let (history, fresh) = self.trainer.histories();
+        let saved = AdaptationEnvState { envs: self.env.snapshot(), history, fresh };
+        Ok(self.trainer.save_with(dir, |partial| write_env_state(partial, &saved))?)
+    }
+
+    fn save_final(&self, dir: &Path) -> Result<(), TrainError> {
+        Ok(self.trainer.save(dir)?)
+    }
 }
 
 fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let stage = Stage::Adaptation;
     let src = source_run(ctx);
     let teacher_dir = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
-    let (model, cfg, run) = (ctx.model.clone(), ctx.cfg, ctx.opts.run.clone());
+    let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let a = &cfg.adaptation;
-    let make = |seed: u64| -> Result<LocomotionEnv, TrainError> {
+    let make_env = |seed: u64| -> Result<LocomotionEnv, TrainError> {
         Ok(LocomotionEnv::new(LocomotionTask::new(model.clone(), cfg.task.clone(), a.envs, seed, POOL)?))
     };
     let device = Device::flex().autodiff();
-    let mut teacher = Runner::from_checkpoint(&teacher_dir, a.envs, device.clone())?;
+    let teacher = Runner::from_checkpoint(&teacher_dir, a.envs, device.clone())?;
     let latent = teacher.ppo.model().encoder.as_ref().map_or(0, |_| cfg.locomotion.ppo.network.latent);
     if latent == 0 {
         return Err(TrainError::Missing(format!(
@@ -551,60 +669,9 @@ fn adaptation_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
         )));
     }
     let obs_size = teacher.sizes()[0];
-    let mut trainer =
+    let trainer =
         AdaptationTrainer::new(a.module.clone(), a.envs, obs_size, latent, learner_seed(cfg.seed, stage), device);
-    let mut env = make(stage_seed(cfg.seed, stage, 0))?;
-    if let Some((it, path)) = run.latest_checkpoint(stage) {
-        trainer.load(&path)?;
-        let invalid = |why: String| CheckpointError::Invalid { path: path.clone(), why };
-        match read_env_state::<AdaptationEnvState<<LocomotionEnv as Resumable>::Snapshot>>(&path)? {
-            Some(saved) => {
-                env.restore(saved.envs).map_err(invalid)?;
-                trainer.restore_histories(saved.history, saved.fresh).map_err(invalid)?;
-                ctx.say(&format!("{}: resumed from {}", stage.name(), path.display()));
-            }
-            None => {
-                env = make(stage_seed(cfg.seed, stage, it))?;
-                ctx.say(&format!("{}: resumed from {} (no env state: the envs restart)", stage.name(), path.display()));
-            }
-        }
-    }
-    let (topic, schema) = ("/train/adaptation", metrics::adaptation_schema());
-    let total = a.iterations;
-    let start = trainer.iteration;
-    let batch = (a.envs * a.steps_per_iteration) as u64;
-    ctx.progress.stage_begin(stage, start, total);
-    let started = Instant::now();
-    while trainer.iteration < total {
-        let t = Instant::now();
-        let loss = teacher.adapt(&mut env, &mut trainer, a.steps_per_iteration);
-        let sps = batch as f64 / t.elapsed().as_secs_f64();
-        trainer.iteration += 1;
-        let it = trainer.iteration;
-        let ep = env.take_stats();
-        let record = metrics::adaptation_record(it, loss, &ep, sps, it * batch);
-        ctx.log.log_json(topic, &schema, &record, now());
-        let eta = started.elapsed().as_secs_f64() / (it - start) as f64 * (total - it) as f64;
-        let line = format!(
-            "adaptation {it}/{total} · ‖ẑ − z‖² {loss:.5} · falls {} · {sps:.0} steps/s · ETA {}",
-            percent(ep.fall_rate()),
-            format_seconds(eta)
-        );
-        ctx.log.log_text(&line, false, now());
-        ctx.progress.iteration(&IterationReport { stage, iteration: it, total, line, record: &record });
-        ctx.log.flush()?;
-        let stopping = ctx.opts.stop.load(Ordering::SeqCst);
-        if it < total && (it.is_multiple_of(a.save_every) || stopping) {
-            let dir = run.checkpoint(stage, it);
-            let (history, fresh) = trainer.histories();
-            let saved = AdaptationEnvState { envs: env.snapshot(), history, fresh };
-            trainer.save_with(&dir, |partial| write_env_state(partial, &saved))?;
-            run.keep_env_state_only_in(stage, &dir);
-            if stopping {
-                return Ok(Some(it));
-            }
-        }
-    }
-    trainer.save(&run.final_checkpoint(stage))?;
-    Ok(None)
+    let env = make_env(stage_seed(cfg.seed, stage, 0))?;
+    let mut l = AdaptationLoop { a, teacher, trainer, env, make_env, seed: cfg.seed };
+    run_stage(ctx, stage, a.iterations, a.save_every, &metrics::adaptation_schema(), &mut l)
 }

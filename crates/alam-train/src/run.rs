@@ -15,7 +15,6 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::config::{ConfigError, TrainConfig};
-use crate::pipeline::Stage;
 
 /// The file of a checkpoint that holds the envs' state (MessagePack).
 pub const ENV_STATE: &str = "envs.msgpack";
@@ -46,6 +45,45 @@ pub fn read_env_state<T: DeserializeOwned>(dir: &Path) -> Result<Option<T>, Chec
         return Err(invalid(format!("format `{format}`, expected `{ENV_STATE_FORMAT}`")));
     }
     Ok(Some(state))
+}
+
+/// A training stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Stage 1: locomotion policy with the privileged encoder.
+    Locomotion,
+    /// Stage 2: history adaptation module.
+    Adaptation,
+    /// Stage 3: manipulation & base-command policy.
+    Manipulation,
+}
+
+impl Stage {
+    /// Every stage, in order.
+    pub const ALL: [Stage; 3] = [Stage::Locomotion, Stage::Adaptation, Stage::Manipulation];
+
+    /// The stage's name (also its folder in the run).
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Locomotion => "locomotion",
+            Stage::Adaptation => "adaptation",
+            Stage::Manipulation => "manipulation",
+        }
+    }
+
+    /// Parses a stage name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The stages whose final checkpoints this one builds on.
+    pub fn earlier(self) -> &'static [Stage] {
+        &Self::ALL[..self as usize]
+    }
+
+    pub(crate) fn index(self) -> u64 {
+        self as u64
+    }
 }
 
 /// A run folder.

@@ -6,7 +6,8 @@ use std::sync::atomic::AtomicBool;
 
 use alam_robot::NUM_JOINTS;
 use alam_task::MANIPULATION_ACTIONS;
-use alam_train::export::{Formats, TrainedPolicies, export_run, mean_actions, test_input};
+use alam_train::export::{Formats, export_run, test_input};
+use alam_train::trained::{TrainedPolicies, mean_actions};
 use alam_train::{Progress, RunDir, TrainConfig, TrainOptions, train};
 use tract_onnx::prelude::*;
 
