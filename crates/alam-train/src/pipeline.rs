@@ -583,8 +583,13 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
 ) -> Result<Option<u64>, TrainError> {
     let seed = ctx.cfg.seed;
     let env = make_env(stage_seed(seed, stage, 0), 0.0)?;
-    let runner =
-        Runner::new(&env, s.ppo.clone(), s.normalize_observations, learner_seed(seed, stage), Device::flex().autodiff());
+    let runner = Runner::new(
+        &env,
+        s.ppo.clone(),
+        s.normalize_observations,
+        learner_seed(seed, stage),
+        Device::flex().autodiff(),
+    );
     let policy_dt = ctx.cfg.task.policy_dt() as f64;
     let windows = BalanceWindows::new(BALANCE_WINDOW);
     let mut l = PpoLoop { stage, s, env, runner, windows, make_env, term_names, scene, runs_on, seed, policy_dt };
@@ -635,7 +640,10 @@ impl<M: Fn(u64) -> Result<LocomotionEnv, TrainError>> StageLoop for AdaptationLo
         let ep = self.env.take_stats();
         let record = metrics::adaptation_record(it, loss, &ep, sps, it * batch);
         let total = a.iterations;
-        let line = format!("adaptation {it}/{total} · ‖ẑ − z‖² {loss:.5} · falls {} · {sps:.0} steps/s", percent(ep.fall_rate()));
+        let line = format!(
+            "adaptation {it}/{total} · ‖ẑ − z‖² {loss:.5} · falls {} · {sps:.0} steps/s",
+            percent(ep.fall_rate())
+        );
         (record, line)
     }
 
