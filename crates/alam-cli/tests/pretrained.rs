@@ -25,11 +25,11 @@ fn ok(out: &Output) {
 }
 
 /// Goals of the short tracking eval, and what it must reach. Measured when the run was shipped
-/// (MANIFEST; AMD EPYC, AVX2): mean 1.15 cm, median 0.98 cm, every goal within 2.8 cm, no fall.
-/// About 1 % of the goals ahead-right at 4–5.5 m sit on a knife edge where rounding decides
-/// between touching and stopping at full reach (README, simulator notes), and one of these 16
-/// lies there, so on another CPU's kernels one goal may fail: the checks allow that one and
-/// nothing more, which a broken load or observation layout (most goals missed) cannot pass.
+/// (MANIFEST; AMD EPYC, AVX2): mean 1.17 cm, median 1.04 cm, all 16 within 5 cm, no fall.
+/// A goal far off can sit on a knife edge where rounding decides between touching and stopping
+/// at full reach (README, simulator notes), so on another CPU's kernels one goal may fail: the
+/// checks allow that one and nothing more, which a broken load or observation layout (most
+/// goals missed) cannot pass.
 const GOALS: &str = "16";
 const MEDIAN_ERROR_AT_MOST_M: f64 = 0.03;
 const WITHIN_M: f64 = 0.05;
