@@ -53,9 +53,43 @@ pub struct LegSetResult {
     pub yaw_rate_error_radps: Option<f32>,
     /// Zero-command episodes: mean horizontal distance of the CoM from where it started, m.
     pub com_drift_m: Option<f32>,
+    /// The ‖v_xy^des − v_xy‖ above by the command's heading (steps with ‖v_xy^des‖ ≥
+    /// [`HEADING_MIN_SPEED`]): a policy that walks every way but one hides it in the mean.
+    #[serde(default)]
+    pub lin_vel_error_by_heading: HeadingErrors,
     /// Three-leg episodes by their first manipulation leg (FR, FL, RR, RL).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub by_leg: Option<BTreeMap<String, LegSetResult>>,
+}
+
+/// Commands slower than this (m/s) have no heading in [`HeadingErrors`].
+pub const HEADING_MIN_SPEED: f32 = 0.3;
+
+/// Mean ‖v_xy^des − v_xy‖ by the heading of v_xy^des in the base frame, m/s.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct HeadingErrors {
+    /// Within 45° of +x.
+    pub forward: Option<f32>,
+    /// Within 45° of −x.
+    pub backward: Option<f32>,
+    /// Within 45° of ±y.
+    pub sideways: Option<f32>,
+}
+
+impl HeadingErrors {
+    /// The headings in the order of [`Episode::heading_error`].
+    pub const NAMES: [&str; 3] = ["forward", "backward", "sideways"];
+
+    /// The error for heading `k` of [`HeadingErrors::NAMES`].
+    pub fn get(&self, k: usize) -> Option<f32> {
+        [self.forward, self.backward, self.sideways][k]
+    }
+}
+
+/// Heading class of a command's v_xy (index into [`HeadingErrors::NAMES`]); None below
+/// [`HEADING_MIN_SPEED`].
+fn heading(v: Vector2<f32>) -> Option<usize> {
+    (v.norm() >= HEADING_MIN_SPEED).then(|| if v.x.abs() >= v.y.abs() { if v.x > 0.0 { 0 } else { 1 } } else { 2 })
 }
 
 /// The experiment's result.
@@ -71,6 +105,21 @@ pub struct LocomotionResult {
     /// Every episode, in trial order (written as `locomotion_episodes.csv`).
     #[serde(skip)]
     pub episodes: Vec<EpisodeRecord>,
+}
+
+impl LocomotionResult {
+    /// The three-leg ‖v_xy error‖ of the worst (lifted leg, command heading) pair.
+    pub fn worst_heading(&self) -> Option<(&str, &'static str, f32)> {
+        let by_leg = self.three_leg.by_leg.as_ref()?;
+        by_leg
+            .iter()
+            .flat_map(|(leg, s)| {
+                (0..3).filter_map(move |k| {
+                    Some((leg.as_str(), HeadingErrors::NAMES[k], s.lin_vel_error_by_heading.get(k)?))
+                })
+            })
+            .max_by(|a, b| a.2.total_cmp(&b.2))
+    }
 }
 
 /// One episode: its setting and the last state before it ended (the one a fall came from).
@@ -128,6 +177,9 @@ struct Episode {
     last: EpisodeRecord,
     /// Steps with the manipulation leg's foot on the ground.
     manipulation_foot_contacts: usize,
+    /// Sums of ‖v_xy^des − v_xy‖ and step counts by [`heading`].
+    heading_error: [f64; 3],
+    heading_steps: [usize; 3],
 }
 
 fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -> LegSetResult {
@@ -139,6 +191,10 @@ fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -
     let zero: Vec<&Episode> = episodes.clone().filter(|e| e.zero_command && e.steps > 0).collect();
     let drift = (!zero.is_empty())
         .then(|| (zero.iter().map(|e| e.com_drift / e.steps as f64).sum::<f64>() / zero.len() as f64) as f32);
+    let by_heading = |k: usize| {
+        let steps: usize = episodes.clone().map(|e| e.heading_steps[k]).sum();
+        (steps > 0).then(|| (episodes.clone().map(|e| e.heading_error[k]).sum::<f64>() / steps as f64) as f32)
+    };
     LegSetResult {
         episodes: n,
         falls,
@@ -147,6 +203,11 @@ fn summarize<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -
         lin_vel_error_mps: per_step(|e| e.lin_error),
         yaw_rate_error_radps: per_step(|e| e.yaw_error),
         com_drift_m: drift,
+        lin_vel_error_by_heading: HeadingErrors {
+            forward: by_heading(0),
+            backward: by_heading(1),
+            sideways: by_heading(2),
+        },
         by_leg: None,
     }
 }
@@ -222,7 +283,13 @@ pub fn run(
                 e.com_drift += (s.com_world.xy() - e.com_start).norm() as f64;
                 if step >= settle {
                     let c = commands[i];
-                    e.lin_error += (Vector2::new(c[0], c[1]) - s.base_lin_vel.xy()).norm() as f64;
+                    let v_des = Vector2::new(c[0], c[1]);
+                    let err = (v_des - s.base_lin_vel.xy()).norm() as f64;
+                    e.lin_error += err;
+                    if let Some(k) = heading(v_des) {
+                        e.heading_error[k] += err;
+                        e.heading_steps[k] += 1;
+                    }
                     e.yaw_error += (c[2] - s.base_ang_vel.z).abs() as f64;
                     e.tracked_steps += 1;
                 }

@@ -61,6 +61,8 @@ pub fn headlines(r: &Results) -> Vec<(&'static str, String, &'static str)> {
         rows.push(("locomotion: four-leg fall rate", format!("{:.3}", l.four_leg.fall_rate), "–"));
         rows.push(("locomotion: three-leg ‖v_xy error‖, m/s", num(l.three_leg.lin_vel_error_mps), "–"));
         rows.push(("locomotion: four-leg ‖v_xy error‖, m/s", num(l.four_leg.lin_vel_error_mps), "–"));
+        let worst = l.worst_heading().map_or("–".into(), |(leg, h, e)| format!("{e:.3} ({leg} lifted, {h})"));
+        rows.push(("locomotion: three-leg ‖v_xy error‖, worst leg and heading, m/s", worst, "–"));
     }
     if let Some(s) = &r.stand {
         rows.push(("stand: CoM mean distance from start, cm", cm(Some(s.com_mean_distance_m)), "lowest of 4 methods"));
@@ -123,17 +125,27 @@ pub fn markdown(r: &Results) -> String {
         let _ = writeln!(w, "Actor: {}.\n", l.actor);
         let _ = writeln!(
             w,
-            "| legs | episodes | fall rate | mean survival, s | ‖v_xy error‖, m/s | yaw-rate error, rad/s | CoM drift (zero command), cm |"
+            "Forward / backward / sideways: the ‖v_xy error‖ over the steps whose commanded v_xy is at least \
+             {} m/s and within 45° of +x, −x or ±y.\n",
+            crate::locomotion::HEADING_MIN_SPEED
         );
-        let _ = writeln!(w, "|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            w,
+            "| legs | episodes | fall rate | mean survival, s | ‖v_xy error‖, m/s | forward / backward / sideways, m/s | yaw-rate error, rad/s | CoM drift (zero command), cm |"
+        );
+        let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
         let mut row = |name: &str, s: &crate::locomotion::LegSetResult| {
+            let h = &s.lin_vel_error_by_heading;
             let _ = writeln!(
                 w,
-                "| {name} | {} | {:.3} | {:.1} | {} | {} | {} |",
+                "| {name} | {} | {:.3} | {:.1} | {} | {} / {} / {} | {} | {} |",
                 s.episodes,
                 s.fall_rate,
                 s.mean_survival_s,
                 num(s.lin_vel_error_mps),
+                num(h.forward),
+                num(h.backward),
+                num(h.sideways),
                 num(s.yaw_rate_error_radps),
                 cm(s.com_drift_m)
             );

@@ -243,6 +243,14 @@ fn the_locomotion_eval_of_known_policies() {
     assert!(still.four_leg.com_drift_m.unwrap() < 0.1, "{still:?}");
     let by_leg = still.three_leg.by_leg.as_ref().unwrap();
     assert!(by_leg.values().all(|l| l.episodes == 2), "{by_leg:?}");
+    // Standing still, the error by heading is about the commanded speed (≥ 0.3 m/s), and the
+    // worst (leg, heading) pair is one of them.
+    let headings =
+        |l: &locomotion::LegSetResult| (0..3).filter_map(|k| l.lin_vel_error_by_heading.get(k)).collect::<Vec<_>>();
+    let all: Vec<f32> = by_leg.values().flat_map(headings).chain(headings(&still.four_leg)).collect();
+    assert!(!all.is_empty() && all.iter().all(|&e| e >= 0.25), "{all:?}");
+    let (leg, _, worst) = still.worst_heading().unwrap();
+    assert!(by_leg.contains_key(leg) && headings(&by_leg[leg]).contains(&worst), "{leg} {worst}");
     // Every episode is recorded in trial order: four-leg ones hold no manipulation foot; a
     // three-leg one had its manipulation foot on the ground while the leg held its stance.
     assert_eq!(still.episodes.len(), 12);

@@ -32,6 +32,13 @@ pub struct Curriculum {
     /// at which they reach their full share; [0, 0]: the full share from the start. Late zero
     /// commands teach standing still to a policy that already walks.
     pub zero_command_ramp: [f32; 2],
+    /// Progress at which the scale of the base-command ranges (v_x, v_y, θ̇_yaw alike) starts
+    /// to grow and at which it is full (1); [0, 0]: the full ranges from the start, as the
+    /// paper trains. legged_gym's and walk-these-ways' command curricula: slow commands first,
+    /// so a three-leg gait exists before it is asked to go fast.
+    pub speed_ramp: [f32; 2],
+    /// That scale before its ramp.
+    pub speed_start: f32,
 }
 
 impl Default for Curriculum {
@@ -44,6 +51,8 @@ impl Default for Curriculum {
             shaping_end: 1.0,
             four_leg_ramp: [0.0, 0.0],
             zero_command_ramp: [0.0, 0.0],
+            speed_ramp: [0.0, 0.0],
+            speed_start: 1.0,
         }
     }
 }
@@ -59,11 +68,13 @@ pub struct Schedule {
     pub four_leg: f32,
     /// Scale of `commands.zero_probability` (1: its full share).
     pub zero_command: f32,
+    /// Scale of the base-command ranges (1: the configured ranges).
+    pub speed: f32,
 }
 
 impl Schedule {
     /// No curriculum: full reach, full weights, the task's leg mix (eval, adaptation, a fresh task).
-    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0, zero_command: 1.0 };
+    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0, zero_command: 1.0, speed: 1.0 };
 
     /// The probability that an episode walks on four legs, given the task's `p_all_locomotion`.
     pub fn p_all_locomotion(&self, p_all_locomotion: f32) -> f32 {
@@ -91,6 +102,7 @@ impl Curriculum {
             shaping: ramp(self.shaping_ramp, self.shaping_start, self.shaping_end, progress),
             four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, 1.0, progress),
             zero_command: ramp(self.zero_command_ramp, 0.0, 1.0, progress),
+            speed: ramp(self.speed_ramp, self.speed_start, 1.0, progress),
         }
     }
 
@@ -101,6 +113,7 @@ impl Curriculum {
             ("shaping", self.shaping_ramp, self.shaping_start),
             ("four_leg", self.four_leg_ramp, 0.0),
             ("zero_command", self.zero_command_ramp, 0.0),
+            ("speed", self.speed_ramp, self.speed_start),
         ] {
             if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
                 return Err(format!("curriculum.{key}_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));

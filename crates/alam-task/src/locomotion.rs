@@ -44,6 +44,9 @@ struct LocomotionEpisode {
     /// checkpoint from before the key has none: the full share).
     #[serde(default = "full_share")]
     zero_share: f32,
+    /// The curriculum's scale of the command ranges when the episode began (likewise).
+    #[serde(default = "full_share")]
+    speed_scale: f32,
     /// Seconds to the next hand-over of the manipulation leg (`scripted_leg.switch_seconds`);
     /// 0: none this episode.
     #[serde(default)]
@@ -102,6 +105,7 @@ impl LocomotionTask {
             history: History::new(s),
             fixed: None,
             zero_share: 1.0,
+            speed_scale: 1.0,
             switch_in: 0.0,
         })?;
         let soft_limits = std::array::from_fn(|l| core.kinematics[l].soft_limits(core.cfg.sim.soft_joint_limit));
@@ -324,14 +328,16 @@ fn draw_command(e: &mut LocomotionEpisode, cfg: &TaskConfig, from: [f32; 3]) {
     e.command = if cfg.command_ramp_seconds > 0.0 { from } else { e.command_target };
 }
 
-/// A command from the training ranges; zero with `commands.zero_probability` × `zero_share`.
-fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig, zero_share: f32) -> [f32; 3] {
+/// A command from the training ranges scaled by `speed_scale`; zero with
+/// `commands.zero_probability` × `zero_share`.
+fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig, zero_share: f32, speed_scale: f32) -> [f32; 3] {
     let c = &cfg.commands;
     // No extra draw at the paper's 0, so its random streams stay as they were.
     if c.zero_probability > 0.0 && rng.random::<f32>() < c.zero_probability * zero_share {
         return [0.0; 3];
     }
-    let mut u = |r: [f32; 2]| if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
+    // Scaled after the draw: the same random streams whatever the scale.
+    let mut u = |r: [f32; 2]| speed_scale * if r[0] < r[1] { rng.random_range(r[0]..r[1]) } else { r[0] };
     [u(c.lin_vel_x), u(c.lin_vel_y), u(c.yaw_rate)]
 }
 
@@ -340,8 +346,8 @@ fn loco_command(e: &mut LocomotionEpisode, cfg: &TaskConfig) -> [f32; 3] {
     match e.fixed {
         Some((_, true)) => [0.0; 3],
         // An eval's moving episodes move.
-        Some((_, false)) => sample_command(&mut e.rng, cfg, 0.0),
-        None => sample_command(&mut e.rng, cfg, e.zero_share),
+        Some((_, false)) => sample_command(&mut e.rng, cfg, 0.0, 1.0),
+        None => sample_command(&mut e.rng, cfg, e.zero_share, e.speed_scale),
     }
 }
 
@@ -358,6 +364,7 @@ fn begin_loco_episode(
     };
     e.legs = leg_states(e.manipulation_leg);
     e.zero_share = schedule.zero_command;
+    e.speed_scale = schedule.speed;
     draw_command(e, cfg, [0.0; 3]);
     e.scripted = e.manipulation_leg.map(|l| legs.script(l, s, cfg, &mut e.rng));
     e.switch_in = if e.manipulation_leg.is_some() { cfg.scripted_leg.next_switch(&mut e.rng) } else { 0.0 };

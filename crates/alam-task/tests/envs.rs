@@ -238,6 +238,22 @@ fn a_share_of_the_command_draws_is_zero_when_asked() {
     };
     assert_eq!(ramped(0.2), 0);
     assert_eq!(ramped(0.9), 8);
+    // Under a speed ramp the commands are the ranges' draws scaled: within 0.3 × the ranges
+    // before it, the same draws at full scale after it.
+    let speeds = |progress: f32| {
+        let mut cfg = TaskConfig { command_resample_seconds: 0.1, ..quiet_config() };
+        cfg.curriculum.speed_ramp = [0.5, 0.7];
+        cfg.curriculum.speed_start = 0.3;
+        let mut task = LocomotionTask::new(model(), cfg, 8, 3, Some(1)).unwrap().restarted_at(progress);
+        task.step(&[0.0; 96]);
+        (0..8).map(|i| task.command(i)).collect::<Vec<_>>()
+    };
+    let (slow, full) = (speeds(0.2), speeds(0.9));
+    for (s, f) in slow.iter().zip(&full) {
+        assert!(s[0].abs() <= 0.3 && s[1].abs() <= 0.18 && s[2].abs() <= 0.3, "{s:?}");
+        assert!((0..3).all(|k| (s[k] - 0.3 * f[k]).abs() < 1e-6), "{s:?} is 0.3 × {f:?}");
+    }
+    assert!(full.iter().any(|f| f[0].abs() > 0.3), "{full:?}");
     let mut cfg = quiet_config();
     cfg.commands.zero_probability = 1.5;
     let err = LocomotionTask::new(model(), cfg, 1, 3, Some(1)).err().expect("refused").to_string();

@@ -86,6 +86,8 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
         shaping_end: 1.0,
         four_leg_ramp: [0.1, 0.3],
         zero_command_ramp: [0.5, 0.7],
+        speed_ramp: [0.1, 0.5],
+        speed_start: 0.3,
     };
     let reach = |p: f32| c.at(p).reach;
     assert_eq!(reach(0.0), 0.1);
@@ -113,6 +115,12 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!((zero(0.6) - 0.5).abs() < 1e-6);
     assert_eq!(zero(0.8), 1.0);
     assert_eq!(Curriculum::default().at(0.0).zero_command, 1.0, "no zero-command ramp by default");
+    // Command ranges at 0.3 × up to 0.1, full from 0.5 on.
+    let speed = |p: f32| c.at(p).speed;
+    assert_eq!(speed(0.05), 0.3);
+    assert!((speed(0.3) - 0.65).abs() < 1e-6);
+    assert_eq!(speed(0.5), 1.0);
+    assert_eq!(Curriculum::default().at(0.0).speed, 1.0, "no speed ramp by default: the paper's ranges");
     let none = Curriculum { reach_ramp: [0.0, 0.0], ..c.clone() };
     assert_eq!(none.at(0.0).reach, 1.0, "an empty ramp is full reach from the start");
     assert_eq!(Curriculum::default().at(0.0).shaping, 1.0, "no shaping ramp by default: the paper's weights");
@@ -123,7 +131,9 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { shaping_start: -0.1, ..c.clone() }).contains("curriculum.shaping_start"));
     assert!(bad(Curriculum { shaping_end: 0.0, ..c.clone() }).contains("curriculum.shaping_end"));
     assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c.clone() }).contains("curriculum.four_leg_ramp"));
-    assert!(bad(Curriculum { zero_command_ramp: [0.4, 1.2], ..c }).contains("curriculum.zero_command_ramp"));
+    assert!(bad(Curriculum { zero_command_ramp: [0.4, 1.2], ..c.clone() }).contains("curriculum.zero_command_ramp"));
+    assert!(bad(Curriculum { speed_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.speed_ramp"));
+    assert!(bad(Curriculum { speed_start: 1.2, ..c }).contains("curriculum.speed_start"));
 }
 
 #[test]

@@ -64,6 +64,7 @@ pub fn ppo_record(
         "reach_scale": schedule.map(|c| c.reach),
         "shaping_scale": schedule.map(|c| c.shaping),
         "zero_command_scale": schedule.map(|c| c.zero_command),
+        "speed_scale": schedule.map(|c| c.speed),
         "terms": terms,
         "policy_loss": u.policy_loss,
         "value_loss": u.value_loss,
@@ -112,6 +113,7 @@ pub fn ppo_schema(stage: &str, term_names: &[&str]) -> Value {
         "reach_scale",
         "shaping_scale",
         "zero_command_scale",
+        "speed_scale",
     ];
     let mut props: Map<String, Value> = fields.iter().map(|f| (f.to_string(), number())).collect();
     props.insert("stage".into(), json!({ "type": "string" }));

@@ -53,6 +53,8 @@ const RULES: &[(&str, Rule)] = &[
     ("task.curriculum.shaping_end", UnitOpen),
     ("task.curriculum.four_leg_ramp", RangeProbability),
     ("task.curriculum.zero_command_ramp", RangeProbability),
+    ("task.curriculum.speed_ramp", RangeProbability),
+    ("task.curriculum.speed_start", Probability),
     ("task.goals.max_distance", Positive),
     ("task.goals.height", Range),
     ("task.goals.resample_seconds", Positive),
