@@ -77,7 +77,7 @@ pub struct HeadingErrors {
 }
 
 impl HeadingErrors {
-    /// The headings in the order of [`Episode::heading_error`].
+    /// The headings, in index order.
     pub const NAMES: [&str; 3] = ["forward", "backward", "sideways"];
 
     /// The error for heading `k` of [`HeadingErrors::NAMES`].

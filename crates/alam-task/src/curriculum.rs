@@ -3,6 +3,7 @@
 //! the lifted foot near its stance, then with the foot anywhere in its reach; and Table 2's
 //! balance and auxiliary terms grow to their full weight (Hwangbo et al. 2019's curriculum
 //! factor), so the policy first learns to follow the command, then to do it smoothly.
+//! Zero commands and the command ranges can ramp in too (both off by default).
 
 use serde::{Deserialize, Serialize};
 
