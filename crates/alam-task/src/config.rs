@@ -44,6 +44,11 @@ pub struct TaskConfig {
     /// scripted leg does (`scripted_leg.hold_seconds`); 0: a_man moves it from the first step,
     /// as the paper.
     pub manipulation_hold_seconds: f32,
+    /// Manipulation task: the goal's horizontal distance in the observation G_B is capped at
+    /// this many metres (its direction and height kept), so a goal beyond the training disc
+    /// reads like one at its edge; rewards and Ĝ_B use the true goal. 0: G_B as it is, as the
+    /// paper.
+    pub observed_goal_max_distance: f32,
     /// Locomotion training: the scripted manipulation leg.
     pub scripted_leg: ScriptedLegConfig,
     /// Locomotion training: the scripted leg's reach by training progress.
@@ -90,6 +95,7 @@ impl Default for TaskConfig {
             command_ramp_seconds: 0.0,
             command_slew_seconds: 0.0,
             manipulation_hold_seconds: 0.0,
+            observed_goal_max_distance: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
             random_initial_episode_length: true,
@@ -127,15 +133,21 @@ impl TaskConfig {
         non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
         non_negative("command_slew_seconds", self.command_slew_seconds)?;
         non_negative("manipulation_hold_seconds", self.manipulation_hold_seconds)?;
+        non_negative("observed_goal_max_distance", self.observed_goal_max_distance)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
         range("goals.height", self.goals.height)?;
+        pos("goals.touch_distance", self.goals.touch_distance)?;
         let c = &self.commands;
         for (k, r) in [("lin_vel_x", c.lin_vel_x), ("lin_vel_y", c.lin_vel_y), ("yaw_rate", c.yaw_rate)] {
             range(&format!("commands.{k}"), r)?;
         }
         non_negative("obs_noise", self.obs_noise)?;
-        for (k, p) in [("p_all_locomotion", self.p_all_locomotion), ("commands.zero_probability", c.zero_probability)] {
+        for (k, p) in [
+            ("p_all_locomotion", self.p_all_locomotion),
+            ("commands.zero_probability", c.zero_probability),
+            ("goals.touch_and_go", self.goals.touch_and_go),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{k} must be in [0, 1], got {p}"));
             }

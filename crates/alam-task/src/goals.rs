@@ -14,13 +14,19 @@ pub struct GoalSampling {
     pub max_distance: f32,
     /// Height range above the ground, m.
     pub height: [f32; 2],
-    /// A new goal every this many seconds (also on reaching the goal if `resample_on_touch`).
+    /// A new goal every this many seconds (sooner for a touch-and-go goal).
     pub resample_seconds: f32,
+    /// Share of the goals that are touch-and-go: replaced as soon as the manipulation foot
+    /// comes within `touch_distance` of them, as the shuttle run's (§4.4.1) are (ours; 0: every
+    /// goal stays its `resample_seconds`, the paper's reading).
+    pub touch_and_go: f32,
+    /// How near (m) the foot must come to touch a touch-and-go goal (§4.4's 0.05 m).
+    pub touch_distance: f32,
 }
 
 impl Default for GoalSampling {
     fn default() -> Self {
-        Self { max_distance: 2.0, height: [0.05, 0.5], resample_seconds: 5.0 }
+        Self { max_distance: 2.0, height: [0.05, 0.5], resample_seconds: 5.0, touch_and_go: 0.0, touch_distance: 0.05 }
     }
 }
 
@@ -35,6 +41,11 @@ impl GoalSampling {
             self.height[0]
         };
         Vector3::new(base_xy[0] + r * a.cos(), base_xy[1] + r * a.sin(), z)
+    }
+
+    /// Whether a newly drawn goal is touch-and-go; draws nothing while `touch_and_go` is 0.
+    pub fn draw_touch_and_go(&self, rng: &mut impl Rng) -> bool {
+        self.touch_and_go > 0.0 && rng.random::<f32>() < self.touch_and_go
     }
 }
 

@@ -28,6 +28,9 @@ struct ManipulationEpisode {
     goal_timer: f32,
     /// The goal was set by [`ManipulationTask::set_goal`]: never resampled.
     fixed_goal: bool,
+    /// The goal is replaced once the foot touches it (`goals.touch_and_go`).
+    #[serde(default)]
+    touch_and_go: bool,
     selector: LegSelector,
     manipulation_leg: usize,
     legs: LegStates,
@@ -86,6 +89,7 @@ impl ManipulationTask {
             goal_world: Vector3::zeros(),
             goal_timer: 0.0,
             fixed_goal: false,
+            touch_and_go: false,
             selector: selector.clone(),
             manipulation_leg: 0,
             legs: [true; NUM_LEGS],
@@ -212,6 +216,7 @@ impl ManipulationTask {
                 let mut w = ObsWriter::new(layout, o, cfg.obs_noise);
                 write_proprioception(&mut w, s, q_init, &mut e.rng);
                 let mut none = || 0.0;
+                let g = observed_goal(g, cfg.observed_goal_max_distance);
                 w.put("goal_base", g.as_slice(), &mut none);
                 w.put("projected_goal_base", gp.as_slice(), &mut none);
                 w.put("leg_state", &leg_state_values(&e.legs), &mut none);
@@ -312,13 +317,20 @@ impl Scored<MANIPULATION_ACTIONS> for ManipulationEpisode {
 
     fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32) {
         self.goal_timer += dt;
-        if !self.fixed_goal && self.goal_timer >= cfg.goals.resample_seconds {
-            self.goal_world = cfg.goals.sample(&mut self.rng, [s.base_position.x, s.base_position.y]);
-            self.goal_timer = 0.0;
+        let touched = self.touch_and_go && goal_distance(self, s) < cfg.goals.touch_distance;
+        if !self.fixed_goal && (self.goal_timer >= cfg.goals.resample_seconds || touched) {
+            draw_goal(self, s, cfg);
         }
         update_leg(self, s, kin);
         self.goal_distance = goal_distance(self, s);
     }
+}
+
+/// A training goal about the robot where it stands, its timer restarted.
+fn draw_goal(e: &mut ManipulationEpisode, s: &RobotState, cfg: &TaskConfig) {
+    e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
+    e.touch_and_go = cfg.goals.draw_touch_and_go(&mut e.rng);
+    e.goal_timer = 0.0;
 }
 
 /// The manipulation foot's distance to the goal, m.
@@ -337,6 +349,16 @@ fn goal_in_base(
     (g, sphere.projected_goal(g))
 }
 
+/// G_B as the policy observes it: its horizontal part capped at `max_distance` m (0: as it is).
+pub fn observed_goal(g: Vector3<f32>, max_distance: f32) -> Vector3<f32> {
+    let horizontal = g.xy().norm();
+    if max_distance <= 0.0 || horizontal <= max_distance {
+        return g;
+    }
+    let k = max_distance / horizontal;
+    Vector3::new(g.x * k, g.y * k, g.z)
+}
+
 fn update_leg(e: &mut ManipulationEpisode, s: &RobotState, kin: &[LegKinematics; NUM_LEGS]) {
     let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
     let hips: [Vector3<f32>; NUM_LEGS] = std::array::from_fn(|l| kin[l].hip_position());
@@ -353,8 +375,7 @@ fn update_leg(e: &mut ManipulationEpisode, s: &RobotState, kin: &[LegKinematics;
 fn begin_manip_episode(e: &mut ManipulationEpisode, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS]) {
     e.selector.reset();
     if !e.fixed_goal {
-        e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
-        e.goal_timer = 0.0;
+        draw_goal(e, s, cfg);
     }
     e.loco_action = [0.0; NUM_JOINTS];
     e.manipulation_leg = usize::MAX;

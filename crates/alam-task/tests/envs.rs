@@ -360,6 +360,52 @@ fn the_manipulation_task_selects_the_nearest_leg_and_observes_the_projected_goal
 }
 
 #[test]
+fn a_capped_goal_observation_keeps_direction_and_height_and_leaves_near_goals_alone() {
+    let cfg = TaskConfig { observed_goal_max_distance: 3.0, ..quiet_config() };
+    let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
+    let d = task.layout().size();
+    task.set_goal(0, Vector3::new(8.0, -6.0, 0.4));
+    task.set_goal(1, Vector3::new(1.5, 1.0, 0.3));
+    let mut obs = vec![0.0; 2 * d];
+    task.observe(&mut obs);
+    let layout = task.layout().clone();
+    let (far, _) = task.goal_base(0);
+    let seen = block(&layout, &obs[..d], "goal_base");
+    assert!((seen[0].hypot(seen[1]) - 3.0).abs() < 1e-4, "{seen:?}");
+    assert!((seen[0] * far.y - seen[1] * far.x).abs() < 1e-4, "same direction: {seen:?} vs {far:?}");
+    assert_eq!(seen[2], far.z);
+    let (near, _) = task.goal_base(1);
+    assert_eq!(block(&layout, &obs[d..], "goal_base"), near.as_slice());
+    // Off (the paper's reading): the far goal as it is.
+    assert_eq!(alam_task::manipulation::observed_goal(far, 0.0), far);
+}
+
+#[test]
+fn a_touch_and_go_goal_is_replaced_on_touch_and_a_held_one_stays() {
+    // Every goal within reach of the "touch" (10 m): touch-and-go goals change every step.
+    let goals = |touch_and_go: f32, touch_distance: f32| {
+        let mut cfg = quiet_config();
+        cfg.goals.touch_and_go = touch_and_go;
+        cfg.goals.touch_distance = touch_distance;
+        let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
+        let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
+        let mut seen = vec![task.goal_world(0)];
+        for _ in 0..3 {
+            task.command(&[0.0; 2 * MANIPULATION_ACTIONS], &mut loco_obs);
+            task.step(&[0.0; 24]);
+            seen.push(task.goal_world(0));
+        }
+        seen
+    };
+    let held = goals(0.0, 10.0);
+    assert!(held.windows(2).all(|w| w[0] == w[1]), "{held:?}");
+    // Off draws nothing: the same goals whatever the touch distance.
+    assert_eq!(held, goals(0.0, 0.05));
+    let go = goals(1.0, 10.0);
+    assert!(go.windows(2).all(|w| w[0] != w[1]), "{go:?}");
+}
+
+#[test]
 fn goal_progress_sums_to_the_distance_the_foot_closed() {
     let mut cfg = quiet_config();
     cfg.manipulation_rewards.weights.insert("goal_progress".into(), 1.0);

@@ -251,6 +251,7 @@ pub fn export_run(
         "leg_selection": task.leg_selection,
         "leg_hysteresis_m": task.leg_hysteresis,
         "manipulation_hold_seconds": task.manipulation_hold_seconds,
+        "observed_goal_max_distance_m": task.observed_goal_max_distance,
         "command_slew_seconds": task.command_slew_seconds,
         "command_ranges": task.commands,
         "locomotion": {
