@@ -59,11 +59,26 @@ pub struct LocomotionConfig {
     pub seconds: f32,
     /// Tracking errors are averaged from this long after the episode's start, s.
     pub settle_seconds: f32,
+    /// Three-leg episodes whose manipulation leg is handed over to another leg every
+    /// `hand_over_seconds` (drawn uniformly), as stage 3's leg selection does when its goal
+    /// changes quadrant; evenly over the first leg (0: none). The other sets keep one leg per
+    /// episode whatever the run trained with, so they compare across runs.
+    pub hand_over_episodes: usize,
+    /// Seconds between hand-overs in those episodes, [lo, hi].
+    pub hand_over_seconds: [f32; 2],
 }
 
 impl Default for LocomotionConfig {
     fn default() -> Self {
-        Self { seed: 6, episodes: 256, four_leg_episodes: 64, seconds: 20.0, settle_seconds: 1.0 }
+        Self {
+            seed: 6,
+            episodes: 256,
+            four_leg_episodes: 64,
+            seconds: 20.0,
+            settle_seconds: 1.0,
+            hand_over_episodes: 128,
+            hand_over_seconds: [2.0, 5.0],
+        }
     }
 }
 
@@ -206,6 +221,7 @@ impl EvalConfig {
     pub fn set_episodes(&mut self, n: usize) {
         self.locomotion.episodes = n;
         self.locomotion.four_leg_episodes = n.div_ceil(4);
+        self.locomotion.hand_over_episodes = n.div_ceil(2);
         self.stand.trials = n;
         self.tracking.goals = n;
         self.shuttle.trials = n;
@@ -237,6 +253,10 @@ impl EvalConfig {
                 "locomotion.settle_seconds must be in [0, locomotion.seconds), got {}",
                 self.locomotion.settle_seconds
             ));
+        }
+        let [lo, hi] = self.locomotion.hand_over_seconds;
+        if self.locomotion.hand_over_episodes > 0 && !(hi.is_finite() && (0.1..=hi).contains(&lo)) {
+            return Err(format!("locomotion.hand_over_seconds must be [lo, hi] with 0.1 ≤ lo ≤ hi, got [{lo}, {hi}]"));
         }
         count("stand.trials", self.stand.trials)?;
         pos("stand.seconds", self.stand.seconds)?;

@@ -77,10 +77,18 @@ impl EvalSetup {
         }
     }
 
-    /// `n` locomotion envs (stage 1's task) whose episodes last `seconds`: the time-out ends each trial.
-    pub fn locomotion_task(&self, n: usize, seed: u64, seconds: f32) -> Result<LocomotionTask, EvalError> {
+    /// `n` locomotion envs (stage 1's task) whose episodes last `seconds`: the time-out ends each
+    /// trial; the manipulation leg is handed over every `switch_seconds` ([0, 0]: never).
+    pub fn locomotion_task(
+        &self,
+        n: usize,
+        seed: u64,
+        seconds: f32,
+        switch_seconds: [f32; 2],
+    ) -> Result<LocomotionTask, EvalError> {
         let mut cfg = self.task.clone();
         cfg.sim.episode_seconds = seconds;
+        cfg.scripted_leg.switch_seconds = switch_seconds;
         LocomotionTask::new(self.model.clone(), cfg, n, seed, self.threads).map_err(|e| EvalError::Setup(e.to_string()))
     }
 

@@ -102,6 +102,9 @@ pub struct LocomotionResult {
     pub three_leg: LegSetResult,
     /// Episodes on four legs.
     pub four_leg: LegSetResult,
+    /// Three-leg episodes with hand-overs of the manipulation leg (`by_leg`: the first leg).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub hand_over: Option<LegSetResult>,
     /// Every episode, in trial order (written as `locomotion_episodes.csv`).
     #[serde(skip)]
     pub episodes: Vec<EpisodeRecord>,
@@ -127,6 +130,11 @@ impl LocomotionResult {
 pub struct EpisodeRecord {
     /// The episode's first manipulation leg (None: four legs).
     pub leg: Option<usize>,
+    /// It belongs to the hand-over set (the manipulation leg handed over every
+    /// `hand_over_seconds`).
+    pub hand_over: bool,
+    /// Hand-overs it saw before its end.
+    pub hand_overs: usize,
     /// The base command was zero throughout.
     pub zero_command: bool,
     /// It ended in a fall.
@@ -145,8 +153,7 @@ pub struct EpisodeRecord {
 
 impl EpisodeRecord {
     /// The CSV header of [`EpisodeRecord::csv_row`].
-    pub const CSV_HEADER: &str =
-        "leg,zero_command,fell,seconds,cmd_vx,cmd_vy,cmd_yaw,roll,pitch,base_z,foot_x,foot_y,foot_z,foot_contact";
+    pub const CSV_HEADER: &str = "leg,hand_over,hand_overs,zero_command,fell,seconds,cmd_vx,cmd_vy,cmd_yaw,roll,pitch,base_z,foot_x,foot_y,foot_z,foot_contact";
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
@@ -155,8 +162,13 @@ impl EpisodeRecord {
         let [roll, pitch, z] = self.roll_pitch_height;
         let [fx, fy, fz] = self.manipulation_foot;
         format!(
-            "{leg},{},{},{:.2},{vx:.3},{vy:.3},{yaw:.3},{roll:.3},{pitch:.3},{z:.3},{fx:.3},{fy:.3},{fz:.3},{:.3}",
-            self.zero_command as u8, self.fell as u8, self.seconds, self.manipulation_foot_contact
+            "{leg},{},{},{},{},{:.2},{vx:.3},{vy:.3},{yaw:.3},{roll:.3},{pitch:.3},{z:.3},{fx:.3},{fy:.3},{fz:.3},{:.3}",
+            self.hand_over as u8,
+            self.hand_overs,
+            self.zero_command as u8,
+            self.fell as u8,
+            self.seconds,
+            self.manipulation_foot_contact
         )
     }
 }
@@ -165,6 +177,9 @@ impl EpisodeRecord {
 #[derive(Clone, Debug, Default)]
 struct Episode {
     leg: Option<usize>,
+    hand_over: bool,
+    /// The leg lifted at the last step.
+    lifted: Option<usize>,
     zero_command: bool,
     fell: bool,
     steps: usize,
@@ -223,16 +238,67 @@ pub fn run(
     // of each leg state has a zero command.
     let mut plan: Vec<(Option<usize>, bool)> = (0..cfg.episodes).map(|k| (Some(k % 4), (k / 4) % 4 == 0)).collect();
     plan.extend((0..cfg.four_leg_episodes).map(|k| (None, k % 4 == 0)));
+    let mut actor = String::new();
+    let mut episodes = run_set(setup, policy, cfg, &plan, None, batch, &mut actor)?;
+    // The hand-over set, seeded after the others' batches.
+    let hand_overs: Vec<(Option<usize>, bool)> =
+        (0..cfg.hand_over_episodes).map(|k| (Some(k % 4), (k / 4) % 4 == 0)).collect();
+    if !hand_overs.is_empty() {
+        let first = plan.len().div_ceil(batch.max(1));
+        episodes.extend(run_set(setup, policy, cfg, &hand_overs, Some(first), batch, &mut actor)?);
+    }
+    let dt = setup.policy_dt();
+    let three_leg = with_legs(episodes.iter().filter(|e| e.leg.is_some() && !e.hand_over), dt);
+    let four_leg = summarize(episodes.iter().filter(|e| e.leg.is_none()), dt);
+    let hand_over = (!hand_overs.is_empty()).then(|| with_legs(episodes.iter().filter(|e| e.hand_over), dt));
+    let episodes = episodes
+        .into_iter()
+        .map(|e| EpisodeRecord {
+            leg: e.leg,
+            hand_over: e.hand_over,
+            zero_command: e.zero_command,
+            fell: e.fell,
+            seconds: e.steps as f32 * dt,
+            manipulation_foot_contact: e.manipulation_foot_contacts as f32 / e.steps.max(1) as f32,
+            ..e.last
+        })
+        .collect();
+    Ok(LocomotionResult { actor, three_leg, four_leg, hand_over, episodes })
+}
+
+/// [`summarize`] of three-leg episodes, also split by their first manipulation leg.
+fn with_legs<'a>(episodes: impl Iterator<Item = &'a Episode> + Clone, dt: f32) -> LegSetResult {
+    let mut set = summarize(episodes.clone(), dt);
+    let by_leg = (0..4)
+        .map(|l| (LEG_NAMES[l].to_string(), summarize(episodes.clone().filter(move |e| e.leg == Some(l)), dt)))
+        .collect();
+    set.by_leg = Some(by_leg);
+    set
+}
+
+/// Rolls the episodes of `plan` ((leg, zero command) each) out in batches; `hand_overs`: the
+/// manipulation leg is handed over every `cfg.hand_over_seconds`, the batches seeded from that
+/// batch index on (None: one leg per episode, from batch 0).
+fn run_set(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    cfg: &LocomotionConfig,
+    plan: &[(Option<usize>, bool)],
+    hand_overs: Option<usize>,
+    batch: usize,
+    actor_name: &mut String,
+) -> Result<Vec<Episode>, EvalError> {
     let dt = setup.policy_dt();
     let steps = setup.steps(cfg.seconds);
     let settle = setup.steps(cfg.settle_seconds.max(dt)) - 1;
+    let switch_seconds = if hand_overs.is_some() { cfg.hand_over_seconds } else { [0.0; 2] };
     let mut episodes = Vec::with_capacity(plan.len());
-    let mut actor_name = String::new();
     for (b, chunk) in plan.chunks(batch.max(1)).enumerate() {
         let n = chunk.len();
-        let mut env = LocomotionEnv::new(setup.locomotion_task(n, cfg.seed.wrapping_add(b as u64), cfg.seconds)?);
+        let seed = cfg.seed.wrapping_add((b + hand_overs.unwrap_or(0)) as u64);
+        let mut env = LocomotionEnv::new(setup.locomotion_task(n, seed, cfg.seconds, switch_seconds)?);
         let mut actor = policy.locomotion(n)?;
-        actor_name = actor.name();
+        *actor_name = actor.name();
         let mut batch_eps: Vec<Episode> = chunk
             .iter()
             .enumerate()
@@ -240,6 +306,8 @@ pub fn run(
                 env.task.fix_episodes(i, leg, zero);
                 Episode {
                     leg,
+                    hand_over: hand_overs.is_some(),
+                    lifted: leg,
                     zero_command: zero,
                     com_start: env.task.sim().state(i).com_world.xy(),
                     ..Default::default()
@@ -277,6 +345,8 @@ pub fn run(
                 e.last.roll_pitch_height = [roll, pitch, s.base_position.z];
                 // The leg lifted now (`scripted_leg.switch_seconds` hands it over mid-episode).
                 let lifted = env.task.leg_states(i).iter().position(|&l| !l);
+                e.last.hand_overs += (lifted != e.lifted) as usize;
+                e.lifted = lifted;
                 e.last.manipulation_foot = lifted.map_or([0.0; 3], |l| s.foot_pos_base[l].into());
                 e.manipulation_foot_contacts += lifted.is_some_and(|l| s.foot_contact[l]) as usize;
                 e.steps = step + 1;
@@ -301,23 +371,5 @@ pub fn run(
         }
         episodes.extend(batch_eps);
     }
-    let three = episodes.iter().filter(|e| e.leg.is_some());
-    let mut three_leg = summarize(three, dt);
-    let by_leg = (0..4)
-        .map(|l| (LEG_NAMES[l].to_string(), summarize(episodes.iter().filter(move |e| e.leg == Some(l)), dt)))
-        .collect();
-    three_leg.by_leg = Some(by_leg);
-    let four_leg = summarize(episodes.iter().filter(|e| e.leg.is_none()), dt);
-    let episodes = episodes
-        .into_iter()
-        .map(|e| EpisodeRecord {
-            leg: e.leg,
-            zero_command: e.zero_command,
-            fell: e.fell,
-            seconds: e.steps as f32 * dt,
-            manipulation_foot_contact: e.manipulation_foot_contacts as f32 / e.steps.max(1) as f32,
-            ..e.last
-        })
-        .collect();
-    Ok(LocomotionResult { actor: actor_name, three_leg, four_leg, episodes })
+    Ok(episodes)
 }

@@ -59,6 +59,9 @@ pub fn headlines(r: &Results) -> Vec<(&'static str, String, &'static str)> {
     if let Some(l) = &r.locomotion {
         rows.push(("locomotion: three-leg fall rate", format!("{:.3}", l.three_leg.fall_rate), "–"));
         rows.push(("locomotion: four-leg fall rate", format!("{:.3}", l.four_leg.fall_rate), "–"));
+        if let Some(h) = &l.hand_over {
+            rows.push(("locomotion: three-leg fall rate with hand-overs", format!("{:.3}", h.fall_rate), "–"));
+        }
         rows.push(("locomotion: three-leg ‖v_xy error‖, m/s", num(l.three_leg.lin_vel_error_mps), "–"));
         rows.push(("locomotion: four-leg ‖v_xy error‖, m/s", num(l.four_leg.lin_vel_error_mps), "–"));
         let worst = l.worst_heading().map_or("–".into(), |(leg, h, e)| format!("{e:.3} ({leg} lifted, {h})"));
@@ -157,6 +160,14 @@ pub fn markdown(r: &Results) -> String {
             }
         }
         row("four", &l.four_leg);
+        if let Some(h) = &l.hand_over {
+            row("three, hand-overs (all)", h);
+            for leg in LEG_NAMES {
+                if let Some(s) = h.by_leg.as_ref().and_then(|b| b.get(leg)) {
+                    row(&format!("three, hand-overs, {leg} first"), s);
+                }
+            }
+        }
     }
     if let Some(s) = &r.stand {
         let _ = writeln!(w, "\n## Standing with a moving leg (§4.2, Fig. 4: `stand_com.png`, `stand_distance.png`)\n");

@@ -17,6 +17,8 @@ const RULES: &[(&str, Rule)] = &[
     ("locomotion.four_leg_episodes", Any),
     ("locomotion.seconds", Positive),
     ("locomotion.settle_seconds", NonNegative),
+    ("locomotion.hand_over_episodes", Any),
+    ("locomotion.hand_over_seconds", RangePositive),
     ("stand.seconds", Positive),
     ("stand.stay_put_radius", Positive),
     ("tracking.goals", Count),

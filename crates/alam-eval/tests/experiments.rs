@@ -137,8 +137,9 @@ fn an_eval_writes_results_figures_and_trajectories_that_read_back() {
     let loco = back.locomotion.as_ref().unwrap();
     assert_eq!((loco.three_leg.episodes, loco.four_leg.episodes), (8, 4));
     assert_eq!(loco.three_leg.by_leg.as_ref().unwrap().len(), 4);
+    assert_eq!(loco.hand_over.as_ref().map(|h| h.episodes), Some(4));
     let episodes = std::fs::read_to_string(out.join("locomotion_episodes.csv")).unwrap();
-    assert_eq!(episodes.lines().count(), 1 + 12, "a header and one row per episode");
+    assert_eq!(episodes.lines().count(), 1 + 12 + 4, "a header and one row per episode");
     assert_eq!(back.tracking.as_ref().unwrap().trials.len(), cfg.tracking.goals);
     assert_eq!(back.radial.as_ref().unwrap().trials.len(), 60 * cfg.radial.trials);
     assert_eq!(back.far.as_ref().unwrap().rows.len(), 20);
@@ -232,7 +233,15 @@ impl Policy for CollapsePolicy {
 #[test]
 fn the_locomotion_eval_of_known_policies() {
     let s = setup();
-    let cfg = LocomotionConfig { episodes: 8, four_leg_episodes: 4, seconds: 3.0, settle_seconds: 0.5, seed: 3 };
+    let cfg = LocomotionConfig {
+        episodes: 8,
+        four_leg_episodes: 4,
+        seconds: 3.0,
+        settle_seconds: 0.5,
+        seed: 3,
+        hand_over_episodes: 4,
+        hand_over_seconds: [0.5, 1.0],
+    };
     // Standing still on four legs: no fall, and the CoM stays within the few centimetres the
     // default pose settles by (measured: 4.8 cm mean over 3 s); the three-leg set is split
     // evenly over the legs.
@@ -251,11 +260,19 @@ fn the_locomotion_eval_of_known_policies() {
     assert!(!all.is_empty() && all.iter().all(|&e| e >= 0.25), "{all:?}");
     let (leg, _, worst) = still.worst_heading().unwrap();
     assert!(by_leg.contains_key(leg) && headings(&by_leg[leg]).contains(&worst), "{leg} {worst}");
+    // The hand-over set: one episode per first leg, apart from the three-leg set.
+    let hand_over = still.hand_over.as_ref().unwrap();
+    assert_eq!(hand_over.episodes, 4);
+    assert!(hand_over.by_leg.as_ref().unwrap().values().all(|l| l.episodes == 1), "{hand_over:?}");
+    assert_eq!(still.three_leg.episodes, 8);
     // Every episode is recorded in trial order: four-leg ones hold no manipulation foot; a
     // three-leg one had its manipulation foot on the ground while the leg held its stance.
-    assert_eq!(still.episodes.len(), 12);
+    assert_eq!(still.episodes.len(), 16);
     for (k, e) in still.episodes.iter().enumerate() {
-        assert_eq!(e.leg, (k < 8).then_some(k % 4), "{e:?}");
+        assert_eq!(e.leg, (k < 8 || k >= 12).then_some(k % 4), "{e:?}");
+        assert_eq!(e.hand_over, k >= 12, "{e:?}");
+        // Every 0.5–1 s over 3 s: 2–6 hand-overs (the first counts from the episode's start).
+        assert!(if e.hand_over { (2..=6).contains(&e.hand_overs) } else { e.hand_overs == 0 }, "{e:?}");
         assert_eq!(e.fell, e.seconds < 2.99, "{e:?}");
         match e.leg {
             None => assert_eq!((e.manipulation_foot, e.manipulation_foot_contact), ([0.0; 3], 0.0), "{e:?}"),

@@ -44,6 +44,12 @@ pub struct TaskConfig {
     /// scripted leg does (`scripted_leg.hold_seconds`); 0: a_man moves it from the first step,
     /// as the paper.
     pub manipulation_hold_seconds: f32,
+    /// Manipulation task: when the leg selection picks another leg, the leg losing the role
+    /// first goes back to its stance (the default pose's joints, along a smooth path) over this
+    /// many seconds, still the manipulation leg; only then does the new leg take the role.
+    /// Stage 1's policy then gets every leg back on the ground, as at an episode's start (it
+    /// never learned to take a leg from mid-air). 0: the role changes at once, as the paper.
+    pub manipulation_return_seconds: f32,
     /// Manipulation task: the goal's horizontal distance in the observation G_B is capped at
     /// this many metres (its direction and height kept), so a goal beyond the training disc
     /// reads like one at its edge; rewards and Ĝ_B use the true goal. 0: G_B as it is, as the
@@ -95,6 +101,7 @@ impl Default for TaskConfig {
             command_ramp_seconds: 0.0,
             command_slew_seconds: 0.0,
             manipulation_hold_seconds: 0.0,
+            manipulation_return_seconds: 0.0,
             observed_goal_max_distance: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
             curriculum: Curriculum::default(),
@@ -133,6 +140,7 @@ impl TaskConfig {
         non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
         non_negative("command_slew_seconds", self.command_slew_seconds)?;
         non_negative("manipulation_hold_seconds", self.manipulation_hold_seconds)?;
+        non_negative("manipulation_return_seconds", self.manipulation_return_seconds)?;
         non_negative("observed_goal_max_distance", self.observed_goal_max_distance)?;
         pos("goals.max_distance", self.goals.max_distance)?;
         pos("goals.resample_seconds", self.goals.resample_seconds)?;

@@ -3,7 +3,8 @@
 //! the lifted foot near its stance, then with the foot anywhere in its reach; and Table 2's
 //! balance and auxiliary terms grow to their full weight (Hwangbo et al. 2019's curriculum
 //! factor), so the policy first learns to follow the command, then to do it smoothly.
-//! Zero commands and the command ranges can ramp in too (both off by default).
+//! Zero commands, the command ranges and hand-overs of the scripted leg can ramp in too (all
+//! off by default).
 
 use serde::{Deserialize, Serialize};
 
@@ -40,6 +41,11 @@ pub struct Curriculum {
     pub speed_ramp: [f32; 2],
     /// That scale before its ramp.
     pub speed_start: f32,
+    /// Progress at which three-leg episodes with hand-overs of the manipulation leg
+    /// (`scripted_leg.switch_seconds`) start to appear and at which every three-leg episode has
+    /// them; [0, 0]: every one from the start. Late hand-overs teach a policy that already
+    /// stands on three legs to take one (`experiments/stage1/hand-over-late`).
+    pub hand_over_ramp: [f32; 2],
 }
 
 impl Default for Curriculum {
@@ -54,6 +60,7 @@ impl Default for Curriculum {
             zero_command_ramp: [0.0, 0.0],
             speed_ramp: [0.0, 0.0],
             speed_start: 1.0,
+            hand_over_ramp: [0.0, 0.0],
         }
     }
 }
@@ -71,11 +78,15 @@ pub struct Schedule {
     pub zero_command: f32,
     /// Scale of the base-command ranges (1: the configured ranges).
     pub speed: f32,
+    /// Share of three-leg episodes whose manipulation leg is handed over within the episode
+    /// (where `scripted_leg.switch_seconds` asks for hand-overs at all).
+    pub hand_over: f32,
 }
 
 impl Schedule {
     /// No curriculum: full reach, full weights, the task's leg mix (eval, adaptation, a fresh task).
-    pub const FULL: Self = Self { reach: 1.0, shaping: 1.0, four_leg: 0.0, zero_command: 1.0, speed: 1.0 };
+    pub const FULL: Self =
+        Self { reach: 1.0, shaping: 1.0, four_leg: 0.0, zero_command: 1.0, speed: 1.0, hand_over: 1.0 };
 
     /// The probability that an episode walks on four legs, given the task's `p_all_locomotion`.
     pub fn p_all_locomotion(&self, p_all_locomotion: f32) -> f32 {
@@ -104,6 +115,7 @@ impl Curriculum {
             four_leg: 1.0 - ramp(self.four_leg_ramp, 0.0, 1.0, progress),
             zero_command: ramp(self.zero_command_ramp, 0.0, 1.0, progress),
             speed: ramp(self.speed_ramp, self.speed_start, 1.0, progress),
+            hand_over: ramp(self.hand_over_ramp, 0.0, 1.0, progress),
         }
     }
 
@@ -115,6 +127,7 @@ impl Curriculum {
             ("four_leg", self.four_leg_ramp, 0.0),
             ("zero_command", self.zero_command_ramp, 0.0),
             ("speed", self.speed_ramp, self.speed_start),
+            ("hand_over", self.hand_over_ramp, 0.0),
         ] {
             if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a > b {
                 return Err(format!("curriculum.{key}_ramp must be [a, b] with 0 ≤ a ≤ b ≤ 1, got [{a}, {b}]"));

@@ -367,8 +367,19 @@ fn begin_loco_episode(
     e.speed_scale = schedule.speed;
     draw_command(e, cfg, [0.0; 3]);
     e.scripted = e.manipulation_leg.map(|l| legs.script(l, s, cfg, &mut e.rng));
-    e.switch_in = if e.manipulation_leg.is_some() { cfg.scripted_leg.next_switch(&mut e.rng) } else { 0.0 };
+    e.switch_in = if e.manipulation_leg.is_some() && hands_over(&mut e.rng, cfg, schedule.hand_over) {
+        cfg.scripted_leg.next_switch(&mut e.rng)
+    } else {
+        0.0
+    };
     e.history = History::new(s);
+}
+
+/// Whether a three-leg episode hands its manipulation leg over (`scripted_leg.switch_seconds`),
+/// `share` of them under the curriculum's `hand_over_ramp`; no draw where none or every one does,
+/// so the random streams stay as they were without the ramp.
+fn hands_over(rng: &mut EnvRng, cfg: &TaskConfig, share: f32) -> bool {
+    cfg.scripted_leg.switch_seconds[1] > 0.0 && share > 0.0 && (share >= 1.0 || rng.random::<f32>() < share)
 }
 
 /// `scripted_leg.switch_seconds`: the lifted leg goes back to the policy where it is, one of

@@ -40,11 +40,24 @@ struct ManipulationEpisode {
     /// Seconds since the manipulation leg took its role (`manipulation_hold_seconds`).
     #[serde(default)]
     role_seconds: f32,
+    /// The manipulation leg on its way back to its stance before another takes the role
+    /// (`manipulation_return_seconds`).
+    #[serde(default)]
+    returning: Option<Return>,
     /// The locomotion policy's last action (masked), for its observation.
     loco_action: [f32; NUM_JOINTS],
     history: History<MANIPULATION_ACTIONS>,
     /// The manipulation foot's distance to the goal after the last step, m (`goal_progress`).
     goal_distance: f32,
+}
+
+/// A leg that lost the manipulation role going back to its stance (`manipulation_return_seconds`).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+struct Return {
+    /// The leg's joint targets when it started back.
+    from: [f32; 3],
+    /// Seconds since it started back.
+    seconds: f32,
 }
 
 /// Every env's state of a [`ManipulationTask`] (see [`LocomotionSnapshot`]).
@@ -96,6 +109,7 @@ impl ManipulationTask {
             command: [0.0; 3],
             manip_target: [0.0; 3],
             role_seconds: 0.0,
+            returning: None,
             loco_action: [0.0; NUM_JOINTS],
             history: History::new(s),
             goal_distance: 0.0,
@@ -146,24 +160,24 @@ impl ManipulationTask {
 
     /// Sets env `i`'s goal (world frame, relative to its origin); eval protocols use this.
     pub fn set_goal(&mut self, i: usize, goal: Vector3<f32>) {
-        let Core { sim, envs, kinematics, .. } = &mut self.core;
+        let Core { sim, envs, kinematics, cfg, .. } = &mut self.core;
         let (e, s) = (&mut envs[i], sim.state(i));
         e.goal_world = goal;
         e.fixed_goal = true;
         // A new goal picks its leg afresh; hysteresis only steadies the choice for one goal.
         e.selector.reset();
-        update_leg(e, s, kinematics);
+        update_leg(e, s, kinematics, cfg, 0.0);
         e.goal_distance = goal_distance(e, s);
     }
 
     /// Moves env `i`'s goal (world frame) without restarting the leg choice: a goal moving
     /// continuously keeps the hysteresis of the leg selector.
     pub fn move_goal(&mut self, i: usize, goal: Vector3<f32>) {
-        let Core { sim, envs, kinematics, .. } = &mut self.core;
+        let Core { sim, envs, kinematics, cfg, .. } = &mut self.core;
         let (e, s) = (&mut envs[i], sim.state(i));
         e.goal_world = goal;
         e.fixed_goal = true;
-        update_leg(e, s, kinematics);
+        update_leg(e, s, kinematics, cfg, 0.0);
         e.goal_distance = goal_distance(e, s);
     }
 
@@ -252,8 +266,13 @@ impl ManipulationTask {
                     e.command = cfg.commands.slew(e.command, asked, cfg.command_slew_seconds, cfg.policy_dt());
                     let l = e.manipulation_leg;
                     let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
-                    // Until its stance hold is over the leg stays where it took the role.
-                    if e.role_seconds >= cfg.manipulation_hold_seconds {
+                    if let Some(r) = &e.returning {
+                        // On its way back to its stance: a_man no longer moves it.
+                        let stance = [q_init[3 * l], q_init[3 * l + 1], q_init[3 * l + 2]];
+                        let u = smoothstep(r.seconds / cfg.manipulation_return_seconds);
+                        e.manip_target = std::array::from_fn(|k| r.from[k] + (stance[k] - r.from[k]) * u);
+                    } else if e.role_seconds >= cfg.manipulation_hold_seconds {
+                        // Until its stance hold is over the leg stays where it took the role.
                         e.manip_target = manipulation_targets(&a[0..3], q_man, cfg.action_scale);
                     }
                     let mut w = ObsWriter::new(loco_layout, o, cfg.obs_noise);
@@ -321,7 +340,7 @@ impl Scored<MANIPULATION_ACTIONS> for ManipulationEpisode {
         if !self.fixed_goal && (self.goal_timer >= cfg.goals.resample_seconds || touched) {
             draw_goal(self, s, cfg);
         }
-        update_leg(self, s, kin);
+        update_leg(self, s, kin, cfg, dt);
         self.goal_distance = goal_distance(self, s);
     }
 }
@@ -359,17 +378,47 @@ pub fn observed_goal(g: Vector3<f32>, max_distance: f32) -> Vector3<f32> {
     Vector3::new(g.x * k, g.y * k, g.z)
 }
 
-fn update_leg(e: &mut ManipulationEpisode, s: &RobotState, kin: &[LegKinematics; NUM_LEGS]) {
+/// Nearest-hip leg selection after a step of `dt` s; with `manipulation_return_seconds` > 0 a
+/// leg that a_man has moved first goes back to its stance when it loses the role (see [`Return`]).
+fn update_leg(e: &mut ManipulationEpisode, s: &RobotState, kin: &[LegKinematics; NUM_LEGS], cfg: &TaskConfig, dt: f32) {
+    let return_seconds = cfg.manipulation_return_seconds;
     let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
     let hips: [Vector3<f32>; NUM_LEGS] = std::array::from_fn(|l| kin[l].hip_position());
     let leg = e.selector.select(&hips, g);
-    if leg != e.manipulation_leg {
-        e.manipulation_leg = leg;
-        e.legs = leg_states(Some(leg));
-        e.role_seconds = 0.0;
-        // The new manipulation leg holds where it is until the policy moves it.
-        e.manip_target = [s.q[3 * leg], s.q[3 * leg + 1], s.q[3 * leg + 2]];
+    match &mut e.returning {
+        // The goal came back to this leg's side before it stood: it keeps the role.
+        Some(_) if leg == e.manipulation_leg => e.returning = None,
+        Some(r) => {
+            r.seconds += dt;
+            if r.seconds >= return_seconds {
+                take_role(e, s, leg);
+            }
+        }
+        None if leg == e.manipulation_leg => {}
+        // A leg still in its stance hold (or an episode's first leg) hands the role on at once.
+        None if return_seconds > 0.0
+            && e.manipulation_leg < NUM_LEGS
+            && e.role_seconds > cfg.manipulation_hold_seconds =>
+        {
+            e.returning = Some(Return { from: e.manip_target, seconds: 0.0 });
+        }
+        None => take_role(e, s, leg),
     }
+}
+
+/// Leg `leg` becomes the manipulation leg; it holds where it is until the policy moves it.
+fn take_role(e: &mut ManipulationEpisode, s: &RobotState, leg: usize) {
+    e.manipulation_leg = leg;
+    e.legs = leg_states(Some(leg));
+    e.role_seconds = 0.0;
+    e.returning = None;
+    e.manip_target = [s.q[3 * leg], s.q[3 * leg + 1], s.q[3 * leg + 2]];
+}
+
+/// 3u² − 2u³ on [0, 1]: a path that starts and ends at rest.
+fn smoothstep(u: f32) -> f32 {
+    let u = u.clamp(0.0, 1.0);
+    u * u * (3.0 - 2.0 * u)
 }
 
 fn begin_manip_episode(e: &mut ManipulationEpisode, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS]) {
@@ -379,7 +428,8 @@ fn begin_manip_episode(e: &mut ManipulationEpisode, s: &RobotState, cfg: &TaskCo
     }
     e.loco_action = [0.0; NUM_JOINTS];
     e.manipulation_leg = usize::MAX;
-    update_leg(e, s, kin);
+    e.returning = None;
+    update_leg(e, s, kin, cfg, 0.0);
     e.command = [0.0; 3];
     e.history = History::new(s);
     e.goal_distance = goal_distance(e, s);

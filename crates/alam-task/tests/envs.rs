@@ -129,10 +129,11 @@ fn the_scripted_leg_moves_while_the_policy_holds_still() {
 #[test]
 fn with_switch_seconds_the_manipulation_leg_is_handed_over_within_an_episode() {
     // Steps between hand-overs of the same episode, env by env (the policy holds still).
-    let hand_overs = |switch_seconds: [f32; 2]| {
+    let ramped = |switch_seconds: [f32; 2], hand_over_ramp: [f32; 2], progress: f32| {
         let mut cfg = TaskConfig { p_all_locomotion: 0.0, ..quiet_config() };
         cfg.scripted_leg.switch_seconds = switch_seconds;
-        let mut task = LocomotionTask::new(model(), cfg, 4, 3, Some(1)).unwrap();
+        cfg.curriculum.hand_over_ramp = hand_over_ramp;
+        let mut task = LocomotionTask::new(model(), cfg, 4, 3, Some(1)).unwrap().restarted_at(progress);
         let lifted = |task: &LocomotionTask, i: usize| {
             let l: Vec<usize> = (0..4).filter(|&l| !task.leg_states(i)[l]).collect();
             assert_eq!(l.len(), 1, "exactly one manipulation leg");
@@ -156,6 +157,7 @@ fn with_switch_seconds_the_manipulation_leg_is_handed_over_within_an_episode() {
         }
         gaps
     };
+    let hand_overs = |switch_seconds: [f32; 2]| ramped(switch_seconds, [0.0, 0.0], 1.0);
     // The paper's reading: one leg per episode.
     assert!(hand_overs([0.0, 0.0]).is_empty());
     // Every 0.5–1 s (25–50 policy steps; the first counts from the episode's start), to
@@ -163,6 +165,9 @@ fn with_switch_seconds_the_manipulation_leg_is_handed_over_within_an_episode() {
     let gaps = hand_overs([0.5, 1.0]);
     assert!(gaps.len() >= 8, "{} hand-overs in 4 envs × 5 s", gaps.len());
     assert!(gaps.iter().all(|g| (25..=51).contains(g)), "steps between hand-overs: {gaps:?}");
+    // Under the curriculum's hand-over ramp: none before it, every episode after it.
+    assert!(ramped([0.5, 1.0], [0.5, 0.7], 0.2).is_empty());
+    assert_eq!(ramped([0.5, 1.0], [0.5, 0.7], 0.9), gaps, "after the ramp: the streams of no ramp");
     let mut cfg = quiet_config();
     cfg.scripted_leg.switch_seconds = [0.0, 2.0];
     let err = LocomotionTask::new(model(), cfg, 1, 3, Some(1)).err().expect("refused").to_string();
@@ -481,6 +486,58 @@ fn a_forced_zero_base_command_overrides_a_cmd_and_a_moved_goal_keeps_its_leg() {
     assert_eq!(task.goal_world(0), Vector3::new(0.4, 0.01, 0.1));
     task.set_goal(0, Vector3::new(0.4, 0.01, 0.1));
     assert_eq!(task.manipulation_leg(0), 1);
+}
+
+#[test]
+fn with_a_return_time_a_leg_that_loses_the_role_goes_back_to_its_stance_first() {
+    // FR swings its foot forward and up for 0.4 s, then the goal jumps behind the robot, to RL;
+    // a_man keeps asking to swing, the locomotion legs hold the default pose.
+    let q_init = alam_robot::default_joint_pose();
+    let off_default =
+        |q: &[f32], l: usize| (0..3).map(|k| (q[3 * l + k] - q_init[3 * l + k]).abs()).fold(0.0f32, f32::max);
+    let run = |return_seconds: f32| {
+        let mut cfg = quiet_config();
+        cfg.manipulation_return_seconds = return_seconds;
+        let mut task = ManipulationTask::new(model(), cfg, 1, 4, Some(1)).unwrap();
+        let mut loco_obs = vec![0.0; ObsLayout::locomotion().size()];
+        task.set_goal(0, Vector3::new(0.45, -0.2, 0.15));
+        assert_eq!(task.manipulation_leg(0), 0);
+        let a_mc = [0.0, -0.6, 0.4, 0.0, 0.0, 0.0];
+        for _ in 0..20 {
+            task.command(&a_mc, &mut loco_obs);
+            task.step(&[0.0; 12]);
+        }
+        assert!(off_default(&task.sim().state(0).q, 0) > 0.1, "FR swung");
+        task.set_goal(0, Vector3::new(-0.5, 0.2, 0.15));
+        let (mut legs, mut fr, mut rl) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..40 {
+            legs.push(task.manipulation_leg(0));
+            task.command(&a_mc, &mut loco_obs);
+            task.step(&[0.0; 12]);
+            let q = task.sim().state(0).q;
+            fr.push(off_default(&q, 0));
+            rl.push(off_default(&q, 3));
+        }
+        (legs, fr, rl)
+    };
+    // The paper's reading: RL takes the role at once and a_man moves it from the first step.
+    // (On three legs the stance legs sag under the load, so RL is measured by how much its
+    // joints change, not by their distance from the default pose.)
+    let spread = |d: &[f32]| d.iter().cloned().fold(0.0f32, f32::max) - d.iter().cloned().fold(f32::MAX, f32::min);
+    let (legs, _, rl) = run(0.0);
+    assert!(legs.iter().all(|&l| l == 3), "{legs:?}");
+    assert!(spread(&rl) > 0.5, "a_man moves RL at once: {rl:?}");
+    // 0.5 s (25 steps): FR keeps the role while it goes back toward the default pose, a_man
+    // (0.15 rad a step on the thigh) no longer moving it, and RL stands; then RL takes over.
+    // (The PD gains let the joints lag their smooth path: measured 0.31 rad off at the
+    // start, 0.13 at the end.)
+    let (legs, fr, rl) = run(0.5);
+    let switch = legs.iter().position(|&l| l == 3).expect("RL takes over");
+    assert!((25..=26).contains(&switch) && legs[switch..].iter().all(|&l| l == 3), "{legs:?}");
+    assert!(legs[..switch].iter().all(|&l| l == 0), "{legs:?}");
+    let peak = fr[..switch].iter().cloned().fold(0.0f32, f32::max);
+    assert!(peak < 0.4 && fr[switch - 1] < 0.5 * peak, "FR off its default pose, rad, step by step: {fr:?}");
+    assert!(spread(&rl[..switch]) < 0.2, "RL stood: {rl:?}");
 }
 
 #[test]

@@ -88,6 +88,7 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
         zero_command_ramp: [0.5, 0.7],
         speed_ramp: [0.1, 0.5],
         speed_start: 0.3,
+        hand_over_ramp: [0.6, 0.8],
     };
     let reach = |p: f32| c.at(p).reach;
     assert_eq!(reach(0.0), 0.1);
@@ -124,6 +125,12 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     let none = Curriculum { reach_ramp: [0.0, 0.0], ..c.clone() };
     assert_eq!(none.at(0.0).reach, 1.0, "an empty ramp is full reach from the start");
     assert_eq!(Curriculum::default().at(0.0).shaping, 1.0, "no shaping ramp by default: the paper's weights");
+    // Hand-overs in no episode before 0.6, in every one from 0.8 on.
+    let hand_over = |p: f32| c.at(p).hand_over;
+    assert_eq!(hand_over(0.5), 0.0);
+    assert!((hand_over(0.7) - 0.5).abs() < 1e-6);
+    assert_eq!(hand_over(0.8), 1.0);
+    assert_eq!(Curriculum::default().at(0.0).hand_over, 1.0, "no hand-over ramp by default");
     let bad = |c: Curriculum| c.validate().unwrap_err();
     assert!(bad(Curriculum { reach_ramp: [0.6, 0.2], ..c.clone() }).contains("curriculum.reach_ramp"));
     assert!(bad(Curriculum { reach_start: 1.5, ..c.clone() }).contains("curriculum.reach_start"));
@@ -133,6 +140,7 @@ fn the_curriculum_ramps_the_reach_and_the_shaping_with_progress() {
     assert!(bad(Curriculum { four_leg_ramp: [0.4, 0.2], ..c.clone() }).contains("curriculum.four_leg_ramp"));
     assert!(bad(Curriculum { zero_command_ramp: [0.4, 1.2], ..c.clone() }).contains("curriculum.zero_command_ramp"));
     assert!(bad(Curriculum { speed_ramp: [0.5, 0.1], ..c.clone() }).contains("curriculum.speed_ramp"));
+    assert!(bad(Curriculum { hand_over_ramp: [0.8, 0.6], ..c.clone() }).contains("curriculum.hand_over_ramp"));
     assert!(bad(Curriculum { speed_start: 1.2, ..c }).contains("curriculum.speed_start"));
 }
 
