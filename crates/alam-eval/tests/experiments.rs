@@ -269,7 +269,7 @@ fn the_locomotion_eval_of_known_policies() {
     // three-leg one had its manipulation foot on the ground while the leg held its stance.
     assert_eq!(still.episodes.len(), 16);
     for (k, e) in still.episodes.iter().enumerate() {
-        assert_eq!(e.leg, (k < 8 || k >= 12).then_some(k % 4), "{e:?}");
+        assert_eq!(e.leg, (!(8..12).contains(&k)).then_some(k % 4), "{e:?}");
         assert_eq!(e.hand_over, k >= 12, "{e:?}");
         // Every 0.5–1 s over 3 s: 2–6 hand-overs (the first counts from the episode's start).
         assert!(if e.hand_over { (2..=6).contains(&e.hand_overs) } else { e.hand_overs == 0 }, "{e:?}");
