@@ -271,7 +271,7 @@ fn play_run(a: &PlayArgs, run: &std::path::Path, model: RobotModel) -> anyhow::R
     anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
     let alam_train::trained::TrainedPolicies { locomotion, manipulation, config } =
         alam_train::trained::TrainedPolicies::load(&dir, a.envs)?;
-    let mut task_cfg = config.task.watched();
+    let mut task_cfg = config.deployed_task().watched();
     task_cfg.sim.randomization = alam_sim::RandomizationConfig::none();
     let model = Arc::new(model);
     let mut task = alam_task::ManipulationTask::new(model.clone(), task_cfg.clone(), a.envs, a.seed, None)?;

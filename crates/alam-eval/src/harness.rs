@@ -157,10 +157,10 @@ impl TrainedPolicy {
         Self { run: RunDir::new(run.to_path_buf()), checkpoints }
     }
 
-    /// The run's task settings.
+    /// The run's task settings as deployed (its `deploy` section in force).
     pub fn task_config(&self) -> Result<TaskConfig, EvalError> {
         let cfg = self.run.config().map_err(|e| EvalError::Setup(e.to_string()))?;
-        Ok(cfg.task)
+        Ok(cfg.deployed_task())
     }
 
     /// The run folder.

@@ -152,6 +152,17 @@ impl Default for LogConfig {
     }
 }
 
+/// What the controller around the trained policies does where they are deployed: eval, play and
+/// export read it on top of `task`; training never does. Each key absent: the task's own value.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeployConfig {
+    /// `task.manipulation_return_seconds` as deployed (the leg losing the manipulation role
+    /// goes back to its stance over this many seconds first).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub manipulation_return_seconds: Option<f32>,
+}
+
 /// The whole training config.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -168,6 +179,8 @@ pub struct TrainConfig {
     pub manipulation: PpoStageConfig,
     /// The training log.
     pub log: LogConfig,
+    /// Deployment settings (eval, play, export) that training does not use.
+    pub deploy: DeployConfig,
 }
 
 impl Default for TrainConfig {
@@ -179,6 +192,7 @@ impl Default for TrainConfig {
             adaptation: AdaptationStageConfig::default(),
             manipulation: PpoStageConfig::default(),
             log: LogConfig::default(),
+            deploy: DeployConfig::default(),
         }
     }
 }
@@ -241,6 +255,16 @@ impl TrainConfig {
         Self::from_toml(DEFAULT_CONFIG, "embedded default config").expect("the embedded default config is valid")
     }
 
+    /// The task as deployed: `task` with the `deploy` section's values in force (what eval, play
+    /// and export run).
+    pub fn deployed_task(&self) -> TaskConfig {
+        let mut task = self.task.clone();
+        if let Some(t) = self.deploy.manipulation_return_seconds {
+            task.manipulation_return_seconds = t;
+        }
+        task
+    }
+
     /// The config as TOML (written into every run folder).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the config serialises")
@@ -281,6 +305,11 @@ impl TrainConfig {
         }
         if self.locomotion.ppo.network.latent == 0 {
             return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
+        }
+        if let Some(t) = self.deploy.manipulation_return_seconds
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(format!("deploy.manipulation_return_seconds must be ≥ 0, got {t}"));
         }
         if self.log.scene_every > 0 {
             at_least("log.scene_envs", self.log.scene_envs as u64, 1)?;
@@ -361,7 +390,21 @@ fn validate_ppo_stage(stage: &str, s: &PpoStageConfig) -> Result<(), String> {
 
 #[cfg(test)]
 mod tests {
-    use super::StdAnneal;
+    use super::{StdAnneal, TrainConfig};
+
+    #[test]
+    fn the_deploy_section_changes_the_deployed_task_only() {
+        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\n";
+        let cfg = TrainConfig::from_toml(text, "t.toml").unwrap();
+        assert_eq!(cfg.task.manipulation_return_seconds, 0.1, "training reads the task's value");
+        assert_eq!(cfg.deployed_task().manipulation_return_seconds, 0.5);
+        let again = TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap();
+        assert_eq!(again, cfg, "a run folder's config.toml keeps the section");
+        let bad = TrainConfig::from_toml("[deploy]\nmanipulation_return_seconds = -1.0\n", "bad.toml");
+        assert!(bad.unwrap_err().to_string().contains("deploy.manipulation_return_seconds"));
+        let plain = TrainConfig::from_toml("", "plain.toml").unwrap();
+        assert_eq!(plain.deployed_task(), plain.task, "no section: deployed as trained");
+    }
 
     #[test]
     fn the_std_ceiling_falls_geometrically_over_its_ramp_and_stays() {

@@ -235,8 +235,7 @@ pub fn export_run(
     let manip_obs = test_input(dm, 2);
     let mut manip_actions = vec![0.0; MANIPULATION_ACTIONS];
     mean_actions(&p.manipulation, &manip_obs, &mut manip_actions);
-    let cfg = &p.config;
-    let task = &cfg.task;
+    let task = &p.config.deployed_task();
     let json = json!({
         "format": "alam-policy-1",
         "control_rate_hz": 1.0 / task.policy_dt(),
@@ -251,6 +250,8 @@ pub fn export_run(
         "leg_selection": task.leg_selection,
         "leg_hysteresis_m": task.leg_hysteresis,
         "manipulation_hold_seconds": task.manipulation_hold_seconds,
+        "manipulation_return_seconds": task.manipulation_return_seconds,
+        "leg_hand_over": "when the selection picks another leg, the old leg keeps the role for manipulation_return_seconds while its joint targets go back to default_joint_positions along a smoothstep path (a_man ignored); the new leg then keeps the joint targets it had when it took the role for manipulation_hold_seconds (a_man ignored) before a_man drives it",
         "observed_goal_max_distance_m": task.observed_goal_max_distance,
         "command_slew_seconds": task.command_slew_seconds,
         "command_ranges": task.commands,

@@ -109,6 +109,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_envs", Count),
     ("log.scene_seconds", Positive),
     ("log.tracking_curve_goals", Any),
+    ("deploy.manipulation_return_seconds", NonNegative),
 ];
 
 #[test]

@@ -83,6 +83,13 @@ fn check(run: &RunDir) {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("policy.json")).unwrap()).unwrap();
     assert_eq!(meta["locomotion"]["history_length"], h);
     assert_eq!(meta["joint_names"].as_array().unwrap().len(), 12);
+    // What a deployer needs to hand the manipulation role from leg to leg, as deployed.
+    let deployed = p.config.deployed_task();
+    assert_eq!(meta["manipulation_hold_seconds"].as_f64(), Some(deployed.manipulation_hold_seconds as f64));
+    assert_eq!(meta["manipulation_return_seconds"].as_f64(), Some(deployed.manipulation_return_seconds as f64));
+    if let Some(t) = p.config.deploy.manipulation_return_seconds {
+        assert_eq!(deployed.manipulation_return_seconds, t, "the deploy section wins over the task's");
+    }
     // The recorded-history vector: a runtime that mis-orders the history input fails it.
     let tv = &meta["locomotion"]["test_vector_recorded"];
     let obs: Vec<f32> = serde_json::from_value(tv["obs"].clone()).unwrap();
@@ -113,7 +120,7 @@ fn check(run: &RunDir) {
 
 #[test]
 fn onnx_exports_match_alam_with_the_mlp_adaptation_module() {
-    check(&trained("mlp", |_| {}));
+    check(&trained("mlp", |c| c.deploy.manipulation_return_seconds = Some(0.25)));
 }
 
 #[test]
