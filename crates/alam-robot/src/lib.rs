@@ -34,6 +34,11 @@ pub fn default_joint_pose() -> [f32; NUM_JOINTS] {
     q
 }
 
+/// Leg `leg`'s three joint values (hip, thigh, calf) out of a 12-joint vector in leg order.
+pub fn leg_joints(q: &[f32], leg: usize) -> [f32; 3] {
+    [q[3 * leg], q[3 * leg + 1], q[3 * leg + 2]]
+}
+
 /// Name of joint `j` (0..12) as `FR_hip` etc.
 pub fn joint_name(j: usize) -> String {
     format!("{}_{}", LEG_NAMES[j / 3], JOINT_NAMES[j % 3])

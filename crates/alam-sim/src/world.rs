@@ -10,7 +10,7 @@
 //! never touch each other (collision groups) and stand on a grid of origins; every position
 //! in the read-out is relative to the robot's own origin, so an env cannot tell it has company.
 
-use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, Shape};
+use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, Shape, leg_joints};
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngExt};
 use rapier3d::math::{Pose, Rotation, Vector};
@@ -387,7 +387,7 @@ impl Go1World {
     /// Trunk height at which the lowest foot of pose `q` (level trunk) clears the ground by `clearance`.
     pub fn standing_height(&self, q: &[f32; NUM_JOINTS], clearance: f32) -> f32 {
         let lowest = (0..NUM_LEGS)
-            .map(|l| self.layout.kinematics[l].foot_position([q[3 * l], q[3 * l + 1], q[3 * l + 2]]).z)
+            .map(|l| self.layout.kinematics[l].foot_position(leg_joints(q, l)).z)
             .fold(f32::INFINITY, f32::min);
         -lowest + self.layout.foot_radius + clearance
     }
@@ -409,7 +409,7 @@ impl Go1World {
         );
         let mut poses = [base; NUM_BODIES];
         for l in 0..NUM_LEGS {
-            let links = self.layout.kinematics[l].link_poses([q[3 * l], q[3 * l + 1], q[3 * l + 2]]);
+            let links = self.layout.kinematics[l].link_poses(leg_joints(q, l));
             for k in 0..3 {
                 poses[1 + 3 * l + k] = base * links[k];
             }

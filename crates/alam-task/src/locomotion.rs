@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel};
+use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, leg_joints};
 use alam_sim::{BatchSim, BatchSnapshot, EnvRng, RobotState};
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -407,7 +407,7 @@ impl LegModels<'_> {
 
     /// Leg `l`'s script, starting from where it stands.
     fn script(&self, l: usize, s: &RobotState, cfg: &TaskConfig, rng: &mut EnvRng) -> ScriptedLeg {
-        let q = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
+        let q = leg_joints(&s.q, l);
         ScriptedLeg::new(q, s.foot_pos_base[l], &self.scripted(l), &cfg.scripted_leg, rng)
     }
 }

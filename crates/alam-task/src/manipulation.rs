@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel};
+use alam_robot::{LegKinematics, NUM_JOINTS, NUM_LEGS, RobotModel, leg_joints};
 use alam_sim::{BatchSim, BatchSnapshot, EnvRng, RobotState};
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -265,10 +265,10 @@ impl ManipulationTask {
                     let asked = if zero_base_command { [0.0; 3] } else { cfg.commands.command_from_action(&a[3..6]) };
                     e.command = cfg.commands.slew(e.command, asked, cfg.command_slew_seconds, cfg.policy_dt());
                     let l = e.manipulation_leg;
-                    let q_man = [s.q[3 * l], s.q[3 * l + 1], s.q[3 * l + 2]];
+                    let q_man = leg_joints(&s.q, l);
                     if let Some(r) = &e.returning {
                         // On its way back to its stance: a_man no longer moves it.
-                        let stance = [q_init[3 * l], q_init[3 * l + 1], q_init[3 * l + 2]];
+                        let stance = leg_joints(q_init, l);
                         let u = smoothstep(r.seconds / cfg.manipulation_return_seconds);
                         e.manip_target = std::array::from_fn(|k| r.from[k] + (stance[k] - r.from[k]) * u);
                     } else if e.role_seconds >= cfg.manipulation_hold_seconds {
@@ -412,7 +412,7 @@ fn take_role(e: &mut ManipulationEpisode, s: &RobotState, leg: usize) {
     e.legs = leg_states(Some(leg));
     e.role_seconds = 0.0;
     e.returning = None;
-    e.manip_target = [s.q[3 * leg], s.q[3 * leg + 1], s.q[3 * leg + 2]];
+    e.manip_target = leg_joints(&s.q, leg);
 }
 
 /// 3u² − 2u³ on [0, 1]: a path that starts and ends at rest.
