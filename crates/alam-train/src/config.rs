@@ -306,10 +306,8 @@ impl TrainConfig {
         if self.locomotion.ppo.network.latent == 0 {
             return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
         }
-        if let Some(t) = self.deploy.manipulation_return_seconds
-            && !(t.is_finite() && t >= 0.0)
-        {
-            return Err(format!("deploy.manipulation_return_seconds must be ≥ 0, got {t}"));
+        if let Some(t) = self.deploy.manipulation_return_seconds {
+            non_negative("deploy.manipulation_return_seconds", t)?;
         }
         if self.log.scene_every > 0 {
             at_least("log.scene_envs", self.log.scene_envs as u64, 1)?;
@@ -321,6 +319,10 @@ impl TrainConfig {
 
 fn at_least(key: &str, v: u64, min: u64) -> Result<(), String> {
     if v >= min { Ok(()) } else { Err(format!("{key} must be ≥ {min}, got {v}")) }
+}
+
+fn non_negative(key: &str, v: f32) -> Result<(), String> {
+    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(format!("{key} must be ≥ 0, got {v}")) }
 }
 
 fn positive(key: &str, v: f32) -> Result<(), String> {
