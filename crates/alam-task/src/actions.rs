@@ -65,13 +65,17 @@ impl Default for CommandRanges {
 }
 
 impl CommandRanges {
-    /// The base command a_cmd asks for: each component scaled to its range's half-width and
-    /// clamped to the range.
-    pub fn command_from_action(&self, a_cmd: &[f32]) -> [f32; 3] {
+    /// The base command a_cmd asks for: its planar part (a_x, a_y) first capped at norm
+    /// `planar_limit` where that is > 0, then each component scaled to its range's half-width
+    /// and clamped to the range.
+    pub fn command_from_action(&self, a_cmd: &[f32], planar_limit: f32) -> [f32; 3] {
         let r = [self.lin_vel_x, self.lin_vel_y, self.yaw_rate];
+        let norm = a_cmd[0].hypot(a_cmd[1]);
+        let shrink = if planar_limit > 0.0 && norm > planar_limit { planar_limit / norm } else { 1.0 };
         std::array::from_fn(|k| {
             let half = 0.5 * (r[k][1] - r[k][0]).abs().max(f32::EPSILON);
-            (a_cmd[k] * half).clamp(r[k][0], r[k][1])
+            let a = if k < 2 { a_cmd[k] * shrink } else { a_cmd[k] };
+            (a * half).clamp(r[k][0], r[k][1])
         })
     }
 

@@ -39,6 +39,12 @@ pub struct TaskConfig {
     /// of each command range (a slew limit on what a_cmd asks, from rest at an episode's
     /// start); 0: c follows a_cmd at once, as the paper.
     pub command_slew_seconds: f32,
+    /// Manipulation task: the planar part (v_x, v_y) of a_cmd is capped at this norm before it
+    /// is scaled to the command ranges, so c stays within that fraction of the ranges'
+    /// inscribed ellipse and a_cmd cannot hold the box's corners (full speed back or ahead and
+    /// sideways at once, where stage 1's policy is weakest); 0: every a_cmd clamped to the box,
+    /// as the paper.
+    pub manipulation_command_limit: f32,
     /// Manipulation task: seconds a leg holds its stance after it takes the manipulation role
     /// (at an episode's start and at each change of leg) before a_man moves it, as stage 1's
     /// scripted leg does (`scripted_leg.hold_seconds`); 0: a_man moves it from the first step,
@@ -100,6 +106,7 @@ impl Default for TaskConfig {
             command_resample_seconds: 10.0,
             command_ramp_seconds: 0.0,
             command_slew_seconds: 0.0,
+            manipulation_command_limit: 0.0,
             manipulation_hold_seconds: 0.0,
             manipulation_return_seconds: 0.0,
             observed_goal_max_distance: 0.0,
@@ -139,6 +146,7 @@ impl TaskConfig {
         pos("command_resample_seconds", self.command_resample_seconds)?;
         non_negative("command_ramp_seconds", self.command_ramp_seconds)?;
         non_negative("command_slew_seconds", self.command_slew_seconds)?;
+        non_negative("manipulation_command_limit", self.manipulation_command_limit)?;
         non_negative("manipulation_hold_seconds", self.manipulation_hold_seconds)?;
         non_negative("manipulation_return_seconds", self.manipulation_return_seconds)?;
         non_negative("observed_goal_max_distance", self.observed_goal_max_distance)?;

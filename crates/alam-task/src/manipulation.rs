@@ -262,7 +262,11 @@ impl ManipulationTask {
                     let mut act = [0.0; MANIPULATION_ACTIONS];
                     act.copy_from_slice(a);
                     e.history.push_action(act);
-                    let asked = if zero_base_command { [0.0; 3] } else { cfg.commands.command_from_action(&a[3..6]) };
+                    let asked = if zero_base_command {
+                        [0.0; 3]
+                    } else {
+                        cfg.commands.command_from_action(&a[3..6], cfg.manipulation_command_limit)
+                    };
                     e.command = cfg.commands.slew(e.command, asked, cfg.command_slew_seconds, cfg.policy_dt());
                     let l = e.manipulation_leg;
                     let q_man = leg_joints(&s.q, l);

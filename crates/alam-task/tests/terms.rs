@@ -342,8 +342,22 @@ fn the_manipulation_legs_locomotion_action_never_reaches_its_targets() {
 #[test]
 fn base_commands_scale_and_clamp_to_their_ranges() {
     let c = CommandRanges::default();
-    assert_eq!(c.command_from_action(&[1.0, -1.0, 0.5]), [1.0, -0.6, 0.5]);
-    assert_eq!(c.command_from_action(&[7.0, 0.0, -9.0]), [1.0, 0.0, -1.0]);
+    assert_eq!(c.command_from_action(&[1.0, -1.0, 0.5], 0.0), [1.0, -0.6, 0.5]);
+    assert_eq!(c.command_from_action(&[7.0, 0.0, -9.0], 0.0), [1.0, 0.0, -1.0]);
+}
+
+#[test]
+fn the_planar_command_limit_cuts_the_box_corners_only() {
+    let c = CommandRanges::default();
+    // Inside the limit: as without it.
+    assert_eq!(c.command_from_action(&[0.6, -0.7, 0.5], 1.0), c.command_from_action(&[0.6, -0.7, 0.5], 0.0));
+    // On an axis the full range stays reachable; yaw is never capped.
+    assert_eq!(c.command_from_action(&[3.0, 0.0, -9.0], 1.0), [1.0, 0.0, -1.0]);
+    // A saturated corner (-1, -0.6) comes back onto the inscribed ellipse, direction kept.
+    let [vx, vy, _] = c.command_from_action(&[-5.0, -5.0, 0.0], 1.0);
+    assert_close!(vx, -std::f32::consts::FRAC_1_SQRT_2);
+    assert_close!(vy, -0.6 * std::f32::consts::FRAC_1_SQRT_2);
+    assert_close!((vx / 1.0).hypot(vy / 0.6), 1.0);
 }
 
 #[test]

@@ -254,6 +254,8 @@ pub fn export_run(
         "leg_hand_over": "when the selection picks another leg, the old leg keeps the role for manipulation_return_seconds while its joint targets go back to default_joint_positions along a smoothstep path (a_man ignored); the new leg then keeps the joint targets it had when it took the role for manipulation_hold_seconds (a_man ignored) before a_man drives it",
         "observed_goal_max_distance_m": task.observed_goal_max_distance,
         "command_slew_seconds": task.command_slew_seconds,
+        "manipulation_command_limit": task.manipulation_command_limit,
+        "base_command_from_action": "a_cmd's (a_x, a_y) scaled down to norm manipulation_command_limit where it is longer and that is > 0; then c_k = a_k · (hi_k − lo_k)/2, clamped to command_ranges",
         "command_ranges": task.commands,
         "locomotion": {
             "onnx": "locomotion.onnx",

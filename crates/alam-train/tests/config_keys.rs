@@ -16,6 +16,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.command_resample_seconds", Positive),
     ("task.command_ramp_seconds", NonNegative),
     ("task.command_slew_seconds", NonNegative),
+    ("task.manipulation_command_limit", NonNegative),
     ("task.manipulation_hold_seconds", NonNegative),
     ("task.manipulation_return_seconds", NonNegative),
     ("task.observed_goal_max_distance", NonNegative),
