@@ -236,13 +236,13 @@ pub fn run(
 ) -> Result<LocomotionResult, EvalError> {
     // Trial k < episodes: three legs, leg k mod 4; then the four-leg set. Every fourth trial
     // of each leg state has a zero command.
-    let mut plan: Vec<(Option<usize>, bool)> = (0..cfg.episodes).map(|k| (Some(k % 4), (k / 4) % 4 == 0)).collect();
+    let three_legs = |n: usize| (0..n).map(|k| (Some(k % 4), (k / 4) % 4 == 0));
+    let mut plan: Vec<(Option<usize>, bool)> = three_legs(cfg.episodes).collect();
     plan.extend((0..cfg.four_leg_episodes).map(|k| (None, k % 4 == 0)));
     let mut actor = String::new();
     let mut episodes = run_set(setup, policy, cfg, &plan, None, batch, &mut actor)?;
     // The hand-over set, seeded after the others' batches.
-    let hand_overs: Vec<(Option<usize>, bool)> =
-        (0..cfg.hand_over_episodes).map(|k| (Some(k % 4), (k / 4) % 4 == 0)).collect();
+    let hand_overs: Vec<(Option<usize>, bool)> = three_legs(cfg.hand_over_episodes).collect();
     if !hand_overs.is_empty() {
         let first = plan.len().div_ceil(batch.max(1));
         episodes.extend(run_set(setup, policy, cfg, &hand_overs, Some(first), batch, &mut actor)?);

@@ -153,20 +153,19 @@ pub fn markdown(r: &Results) -> String {
                 cm(s.com_drift_m)
             );
         };
-        row("three (all)", &l.three_leg);
-        for leg in LEG_NAMES {
-            if let Some(s) = l.three_leg.by_leg.as_ref().and_then(|b| b.get(leg)) {
-                row(&format!("three, {leg} lifted"), s);
-            }
-        }
-        row("four", &l.four_leg);
-        if let Some(h) = &l.hand_over {
-            row("three, hand-overs (all)", h);
+        // A set's row, then one per leg (named `{before}{leg}{after}`) where it is split by leg.
+        let mut rows = |name: &str, (before, after): (&str, &str), s: &crate::locomotion::LegSetResult| {
+            row(name, s);
             for leg in LEG_NAMES {
-                if let Some(s) = h.by_leg.as_ref().and_then(|b| b.get(leg)) {
-                    row(&format!("three, hand-overs, {leg} first"), s);
+                if let Some(b) = s.by_leg.as_ref().and_then(|b| b.get(leg)) {
+                    row(&format!("{before}{leg}{after}"), b);
                 }
             }
+        };
+        rows("three (all)", ("three, ", " lifted"), &l.three_leg);
+        rows("four", ("", ""), &l.four_leg);
+        if let Some(h) = &l.hand_over {
+            rows("three, hand-overs (all)", ("three, hand-overs, ", " first"), h);
         }
     }
     if let Some(s) = &r.stand {
