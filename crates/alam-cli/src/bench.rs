@@ -3,7 +3,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use alam_ppo::fused::Matmul;
+use alam_ppo::Matmul;
 use alam_robot::RobotModel;
 use alam_sim::{BatchSim, SimConfig};
 use clap::{Args, Subcommand};
@@ -37,7 +37,7 @@ pub struct LearnerBenchArgs {
     json: bool,
 }
 
-/// `--matmul`'s values: [`alam_ppo::fused::Matmul`]'s.
+/// `--matmul`'s values: [`alam_ppo::Matmul`]'s.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum MatmulArg {
     /// f32 operands and sums.

@@ -1,6 +1,7 @@
 //! `alam`: the command-line tool. Thin: parsing, files and printing; the work is in the libraries.
 
 mod bench;
+mod block_cache;
 mod eval;
 mod export;
 mod play;
@@ -15,8 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// frees and reallocates every mini-batch kept for reuse instead of going back to the kernel
 /// (`alam bench learner` measures it).
 #[global_allocator]
-static ALLOCATOR: alam_ppo::block_cache::BlockCache<mimalloc::MiMalloc> =
-    alam_ppo::block_cache::BlockCache::new(mimalloc::MiMalloc);
+static ALLOCATOR: block_cache::BlockCache<mimalloc::MiMalloc> = block_cache::BlockCache::new(mimalloc::MiMalloc);
 use std::process::ExitCode;
 
 use anyhow::Context as _;

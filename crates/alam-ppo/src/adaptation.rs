@@ -67,16 +67,21 @@ impl AdaptationConfig {
 /// The RMA-style temporal convolution encoder.
 #[derive(Module, Debug)]
 pub struct ConvHistory {
-    pub(crate) embed: Linear,
-    pub(crate) convs: Vec<Conv1d>,
-    pub(crate) head: Linear,
+    /// Each step's embedding.
+    pub embed: Linear,
+    /// The temporal convolutions, input side first.
+    pub convs: Vec<Conv1d>,
+    /// The flattened convolution output → ẑ.
+    pub head: Linear,
 }
 
 /// φ: history `[batch, H, step]` → ẑ `[batch, latent]`.
 #[derive(Module, Debug)]
 pub struct AdaptationModule {
-    pub(crate) mlp: Option<Mlp>,
-    pub(crate) conv: Option<ConvHistory>,
+    /// The flattened-history MLP, where that is the architecture.
+    pub mlp: Option<Mlp>,
+    /// The temporal convolution encoder, where that is the architecture.
+    pub conv: Option<ConvHistory>,
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, rng: &mut LearnerRng, device: &Device) -> Conv1d {

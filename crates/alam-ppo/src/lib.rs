@@ -1,16 +1,11 @@
 //! PPO for alam, in burn: trains any [`VecEnv`]; it never sees the robot.
 
 pub mod adaptation;
-pub mod amx;
 pub mod bench;
-pub mod block_cache;
 pub mod checkpoint;
 pub mod env;
-pub mod fused;
-pub mod fused_mlp;
 pub mod modules;
 pub mod normalizer;
-pub mod onnx;
 pub mod pendulum;
 pub mod ppo;
 pub mod rng;
@@ -19,6 +14,7 @@ pub mod storage;
 pub mod student;
 pub mod symmetry;
 
+pub use alam_kernels::Matmul;
 pub use checkpoint::CheckpointError;
 pub use env::{Transition, VecEnv};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};

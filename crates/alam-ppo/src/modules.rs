@@ -17,11 +17,11 @@ pub(crate) fn linear(input: usize, output: usize, rng: &mut LearnerRng, device: 
     Linear { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)) }
 }
 
-/// ELU (α = 1), fused into one pass each way on the CPU backend ([`crate::fused`]). burn's own
+/// ELU (α = 1), fused into one pass each way on the CPU backend ([`alam_kernels::elu`]). burn's own
 /// `elu` is not used: its backward evaluates exp(x) on positive inputs too, overflows past
 /// x ≈ 88 and turns the gradient into NaN (inf × 0).
 pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    crate::fused::elu(x)
+    alam_kernels::elu(x)
 }
 
 /// A multilayer perceptron with ELU between layers and a linear output.
@@ -46,7 +46,7 @@ impl Mlp {
 
     /// Applies the network to a batch `[rows, input]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        crate::fused_mlp::mlp(x, &self.layers)
+        alam_kernels::mlp(x, &self.layers)
     }
 }
 

@@ -7,11 +7,11 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::fused::{Matmul, with_matmul};
 use crate::modules::{ActorCritic, NetworkConfig};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
 use crate::symmetry::{NormalisedSymmetry, SymmetryConfig};
+use alam_kernels::{Matmul, with_matmul};
 
 /// PPO settings (defaults: rsl_rl's, REFERENCE.md §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use alam_ppo::onnx::{Dim, Graph};
+use crate::onnx::{Dim, Graph};
 use alam_ppo::student::Student;
 use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
 use alam_robot::{LEG_NAMES, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};

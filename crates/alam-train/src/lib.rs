@@ -7,6 +7,7 @@ pub mod config;
 pub mod envs;
 pub mod export;
 pub mod metrics;
+pub mod onnx;
 pub mod pipeline;
 pub mod run;
 pub mod trained;

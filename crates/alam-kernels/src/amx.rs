@@ -2,8 +2,8 @@
 //! later): each tile instruction does 16 × 16 × 32 multiply-adds, so on the PPO update's shapes
 //! a product takes about a third of the time of the f32 AVX-512 kernels. The operands are
 //! rounded to bf16 (8 significant bits, round to nearest even) and every sum is exact f32
-//! arithmetic, which is what mixed-precision training does on GPUs. [`crate::fused`] and
-//! [`crate::fused_mlp`] are the callers, and only where [`crate::fused::Matmul`] asks for it.
+//! arithmetic, which is what mixed-precision training does on GPUs. [`crate::linear`] and
+//! [`crate::mlp`] are the callers, and only where [`crate::Matmul`] asks for it.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;
@@ -223,7 +223,7 @@ pub fn matmul_rows(
 
 /// One block's xᵀ·dz, x `[r, m]` and dz `[r, n]`, transposed (`[n, m]`, as dzᵀ·x) where dz is
 /// the narrower: the left operand is packed transposed, the slow part, so that one is the
-/// narrower. [`sum_weight_gradients`] undoes it. [`crate::fused`]'s bf16 backward calls it per
+/// narrower. [`sum_weight_gradients`] undoes it. [`crate::linear`]'s bf16 backward calls it per
 /// block of rows and sums the blocks in their order: the same bits for any thread count.
 pub fn weight_gradient_block(x: &[f32], dz: &[f32], m: usize, n: usize) -> Vec<f32> {
     let (lhs, rhs, m, n) = if n < m { (dz, x, n, m) } else { (x, dz, m, n) };

@@ -1,7 +1,7 @@
 //! A whole MLP as one op when the products run in bf16 (burn backend extension): each block of
 //! rows goes through every layer in one task, forward and backward, so the activations and
 //! their gradients between layers are made and used while they are in the core's cache. The
-//! per-block arithmetic and the order of the blocks' sums are [`crate::fused::linear`]'s, so
+//! per-block arithmetic and the order of the blocks' sums are [`crate::linear::linear`]'s, so
 //! the values and gradients are its own, bit for bit (tests hold the two together). What it
 //! saves: forward, a read of every hidden activation from memory; backward, a write and a read
 //! of every hidden activation's gradient; and the autodiff graph holds one node per MLP, not
@@ -22,9 +22,9 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use crate::amx;
-use crate::fused::{
-    ROW_BLOCK, bf16_products, bias_and_elu, block_backward, block_rows, contiguous_f32, matrix, sum_in_order, tensor,
-};
+use crate::elu::contiguous_f32;
+use crate::linear::{ROW_BLOCK, bias_and_elu, block_backward, block_rows, matrix, sum_in_order, tensor};
+use crate::precision::bf16_products;
 
 /// The extension: an MLP of three or four layers (two or three hidden, as the paper's and the
 /// default config's networks) with ELU after every layer but the last, bf16 products;
@@ -72,11 +72,11 @@ pub trait FusedMlpKernels: Backend {
 }
 
 /// The MLP `layers` on x, with ELU between layers: one op while the products run in bf16
-/// ([`crate::fused::with_matmul`]), else [`crate::fused::linear`] layer by layer.
+/// ([`crate::with_matmul`]), else [`crate::linear::linear`] layer by layer.
 pub fn mlp(x: Tensor<2>, layers: &[Linear]) -> Tensor<2> {
     let n = layers.len();
     if !bf16_products() || !(3..=4).contains(&n) {
-        return layers.iter().enumerate().fold(x, |x, (i, layer)| crate::fused::linear(x, layer, i + 1 < n));
+        return layers.iter().enumerate().fold(x, |x, (i, layer)| crate::linear::linear(x, layer, i + 1 < n));
     }
     let mut p = layers.iter().flat_map(|l| {
         let b = l.bias.as_ref().expect("alam's linear layers have a bias").val();

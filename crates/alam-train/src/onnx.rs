@@ -5,9 +5,9 @@
 use burn::nn::Linear;
 use burn::tensor::Tensor;
 
-use crate::adaptation::AdaptationModule;
-use crate::modules::Mlp;
-use crate::normalizer::Normalizer;
+use alam_ppo::adaptation::AdaptationModule;
+use alam_ppo::modules::Mlp;
+use alam_ppo::normalizer::Normalizer;
 
 /// The opset the graphs use.
 pub const OPSET: i64 = 17;

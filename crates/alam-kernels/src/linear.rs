@@ -1,15 +1,9 @@
-//! Fused kernels for the CPU backend (burn backend extensions): ELU, and the linear layer
-//! y = x·W + b with an optional ELU, forward and backward.
-//!
-//! ELU is one vectorised, multi-threaded pass forward and one backward, where burn's primitive
-//! ops take five element-wise passes each way (the clamp, its mask, a scalar `exp` that the
-//! backward evaluates again, two subtractions). The backward reads the saved output: dELU/dx =
-//! 1 for y > 0, y + 1 below. The linear layer works in blocks of rows that stay in cache: each
-//! block's product, then its bias and ELU; backward, dz and the bias sums in one pass. Its
-//! products run in f32 (gemm) or, inside [`with_matmul`], in bf16 on Intel AMX ([`crate::amx`]),
-//! where the backward does all of a block's work at once. [`crate::modules`] and
-//! [`crate::fused_mlp`] (which runs a whole MLP with the same per-block arithmetic) are the
-//! callers; tests hold both to burn's own ops for equal values and gradients.
+//! The linear layer y = x·W + b with an optional ELU, forward and backward, as a burn backend
+//! extension. It works in blocks of rows that stay in cache: each block's product, then its
+//! bias and ELU; backward, dz and the bias sums in one pass. Its products run in f32 (gemm) or,
+//! inside [`crate::with_matmul`], in bf16 on Intel AMX ([`crate::amx`]), where the backward
+//! does all of a block's work at once. [`crate::mlp`] runs a whole MLP with the same per-block
+//! arithmetic; tests hold both to burn's own ops for equal values and gradients.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;
@@ -17,234 +11,17 @@ use std::mem::MaybeUninit;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, backend_extension};
+use burn::tensor::{Tensor, TensorData};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use crate::amx;
-
-/// The extension: ELU (α = 1) and its backward from the output.
-#[backend_extension(Flex, Autodiff)]
-pub trait FusedElu: Backend {
-    /// ELU(x) = x for x > 0, eˣ − 1 otherwise.
-    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self>;
-    /// The gradient of ELU at the input whose output was `y`, times `grad`.
-    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self>;
-}
-
-/// ELU through the fused kernel (the CPU backend, with or without autodiff).
-pub fn elu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    Tensor::from_dispatch(<Dispatch as FusedElu>::fused_elu(x.into_dispatch()))
-}
-
-/// ELU composed of burn's primitive ops, as x − m + exp(m) − 1 with m = min(x, 0) (so `exp`
-/// never sees a positive argument): the reference the fused kernel is tested against.
-pub fn elu_composed<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    let m = x.clone().clamp_max(0.0);
-    x - m.clone() + m.exp().sub_scalar(1.0)
-}
-
-/// Elements per parallel task.
-const CHUNK: usize = 1 << 14;
-
-/// Runs the block compiled for AVX-512 (16 lanes) or AVX2 + FMA (8) where the CPU has them,
-/// else for the baseline (SSE2, 4): the binary stays portable and the element-wise passes
-/// (the ELU's `exp` above all) run as wide as the machine. Each branch gets its own copy of the
-/// block, called from one place, so it is inlined into the function compiled for its features.
-/// Rust never contracts a multiply and an add into an FMA, so every branch gives the same bits.
-macro_rules! wide {
-    ($body:block) => {{
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has the features `on_avx512` is compiled for.
-                unsafe { on_avx512(|| $body) }
-            } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: as above, for `on_avx2`.
-                unsafe { on_avx2(|| $body) }
-            } else {
-                $body
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            $body
-        }
-    }};
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn on_avx512<R>(f: impl FnOnce() -> R) -> R {
-    f()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn on_avx2<R>(f: impl FnOnce() -> R) -> R {
-    f()
-}
-
-/// eˣ for x ≤ 0 (clamped at −87, where it is below f32's normal range): 2ᵏ·eʳ with a
-/// degree-6 polynomial on |r| ≤ ln2/2; relative error < 2e-7; branch-free so loops over it
-/// vectorise.
-#[inline(always)]
-fn exp_nonpositive(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    // Adding and subtracting 1.5·2²³ rounds to the nearest integer without a rounding instruction.
-    const ROUND: f32 = 12_582_912.0;
-    let x = x.max(-87.0);
-    let shifted = x * LOG2E + ROUND;
-    let k = shifted - ROUND;
-    let r = x - k * LN2_HI - k * LN2_LO;
-    let p = 1.0
-        + r * (1.0 + r * (0.5 + r * (1.666_666_7e-1 + r * (4.166_579_6e-2 + r * (8.333_452e-3 + r * 1.393_718_9e-3)))));
-    // The integer k sits in `shifted`'s low mantissa bits (its ulp is 1), so 2ᵏ's exponent
-    // field comes from integer arithmetic on the bits: `k as i32` would not vectorise (it is
-    // a saturating, NaN-checking conversion, done element by element).
-    let k_bits = shifted.to_bits().wrapping_sub(ROUND.to_bits());
-    p * f32::from_bits(k_bits.wrapping_add(127) << 23)
-}
-
-pub(crate) fn contiguous_f32(t: &FlexTensor) -> (FlexTensor, burn::tensor::Shape) {
-    assert_eq!(t.dtype(), DType::F32, "the fused ELU runs on f32 tensors");
-    let t = t.to_contiguous();
-    let shape = t.layout().shape().clone();
-    (t, shape)
-}
-
-/// Applies `f` to each element of `a` (and `b`, same shape) into a new tensor.
-fn map2(a: &FlexTensor, b: Option<&FlexTensor>, f: impl Fn(f32, f32) -> f32 + Sync) -> FlexTensor {
-    let (a, shape) = contiguous_f32(a);
-    let b = b.map(|b| contiguous_f32(b).0);
-    let xa = a.as_slice::<f32>().expect("contiguous f32");
-    let xb = b.as_ref().map(|b| b.as_slice::<f32>().expect("contiguous f32"));
-    // Written once below, so the buffer is not zeroed first (a fresh 50 MB buffer per layer and
-    // mini-batch at the paper's sizes).
-    let mut out: Vec<f32> = Vec::with_capacity(xa.len());
-    let dst = &mut out.spare_capacity_mut()[..xa.len()];
-    match xb {
-        Some(xb) => {
-            assert_eq!(xa.len(), xb.len(), "the fused ELU backward needs equal shapes");
-            dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).zip(xb.par_chunks(CHUNK)).for_each(|((o, a), b)| {
-                wide!({
-                    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                        o.write(f(a, b));
-                    }
-                })
-            })
-        }
-        None => dst.par_chunks_mut(CHUNK).zip(xa.par_chunks(CHUNK)).for_each(|(o, a)| {
-            wide!({
-                for (o, &a) in o.iter_mut().zip(a) {
-                    o.write(f(a, 0.0));
-                }
-            })
-        }),
-    }
-    // SAFETY: the loops above wrote every one of the first `xa.len()` elements.
-    unsafe { out.set_len(xa.len()) };
-    FlexTensor::from_data(TensorData::new(out, shape))
-}
-
-impl FusedElu for Flex {
-    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        map2(&x, None, |x, _| if x > 0.0 { x } else { exp_nonpositive(x) - 1.0 })
-    }
-
-    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
-        map2(&grad, Some(&y), |g, y| if y > 0.0 { g } else { g * (y + 1.0) })
-    }
-}
-
-#[derive(Debug)]
-struct EluBackward;
-
-impl<B: Backend + FusedElu> Backward<B, 1> for EluBackward {
-    /// The forward output y.
-    type State = FloatTensor<B>;
-
-    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let y = ops.state;
-        unary::<B, _>(ops.parents, ops.node, grads, |grad| B::fused_elu_backward(grad, y));
-    }
-}
-
-impl<B: Backend + FusedElu, C: CheckpointStrategy> FusedElu for Autodiff<B, C> {
-    fn fused_elu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        match EluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => {
-                let y = B::fused_elu(x.into_primitive());
-                prep.finish(y.clone(), y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::fused_elu(x.into_primitive())),
-        }
-    }
-
-    fn fused_elu_backward(grad: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
-        // Used inside backward passes only, which are not differentiated again.
-        Self::from_inner(B::fused_elu_backward(Self::inner(grad), Self::inner(y)))
-    }
-}
-
-/// What the fused linear layers' matrix products compute in.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Matmul {
-    /// f32 operands and sums (gemm's AVX-512 / AVX2 kernels).
-    #[default]
-    F32,
-    /// Operands rounded to bf16, f32 sums, on Intel AMX (mixed precision); needs AMX-BF16.
-    Bf16,
-    /// bf16 where the CPU has AMX-BF16, f32 elsewhere.
-    Auto,
-}
-
-impl Matmul {
-    /// Whether products run in bf16 on this CPU (`Bf16` without AMX-BF16 runs in f32: callers
-    /// refuse that setting first, with [`Matmul::check`]).
-    pub fn uses_bf16(self) -> bool {
-        self != Matmul::F32 && amx::available()
-    }
-
-    /// An error naming `key` where `Bf16` is asked of a CPU without AMX-BF16.
-    pub fn check(self, key: &str) -> Result<(), String> {
-        if self == Matmul::Bf16 && !amx::available() {
-            return Err(format!(
-                "{key} = \"bf16\" needs a CPU with AMX-BF16 (Intel Xeon 4th generation or later), which this one is not; use \"auto\" or \"f32\""
-            ));
-        }
-        Ok(())
-    }
-}
-
-thread_local! {
-    /// Whether this thread's fused linear layers multiply in bf16.
-    static BF16_PRODUCTS: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Runs `f` with the fused linear layers called from this thread multiplying as `matmul` says
-/// (the setting is read where a layer's forward or backward starts, on the calling thread).
-pub fn with_matmul<R>(matmul: Matmul, f: impl FnOnce() -> R) -> R {
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            BF16_PRODUCTS.set(self.0);
-        }
-    }
-    let _restore = Restore(BF16_PRODUCTS.replace(matmul.uses_bf16()));
-    f()
-}
-
-pub(crate) fn bf16_products() -> bool {
-    BF16_PRODUCTS.get()
-}
+use crate::elu::contiguous_f32;
+use crate::precision::bf16_products;
+use crate::simd::{exp_nonpositive, wide};
 
 /// The extension: a linear layer y = x·W + b, optionally followed by ELU, with its backward.
 ///
@@ -658,23 +435,5 @@ impl<B: Backend + FusedLinear + FusedLinearBackward, C: CheckpointStrategy> Fuse
                 prep.finish(B::fused_linear(x.into_primitive(), w.into_primitive(), b.into_primitive(), elu))
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_polynomial_exp_matches_libm() {
-        let mut worst = 0.0f32;
-        for k in 0..=200_000 {
-            let x = -87.0 * k as f32 / 200_000.0;
-            let (a, b) = (exp_nonpositive(x), x.exp());
-            worst = worst.max((a - b).abs() / b.max(f32::MIN_POSITIVE));
-        }
-        assert!(worst < 4e-7, "worst relative error {worst}");
-        let tiny = exp_nonpositive(-1000.0);
-        assert!(tiny.is_finite() && (0.0..1e-37).contains(&tiny), "{tiny}");
     }
 }
