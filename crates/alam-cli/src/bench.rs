@@ -69,7 +69,7 @@ fn run_learner(a: LearnerBenchArgs) -> anyhow::Result<()> {
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        let products = if cfg.matmul.uses_bf16() { "bf16 products on AMX" } else { "f32 products" };
+        let products = if cfg.matmul.products().on_amx() { "bf16 products on AMX" } else { "f32 products" };
         println!("learner: PPO update on the Flex CPU backend ({}, {products}), median of {}", r.network, a.repeats);
         println!("{:>10} {:>12} {:>8} {:>9} {:>10}", "mini-batch", "samples/s", "forward", "backward", "optimizer");
         for u in &r.updates {

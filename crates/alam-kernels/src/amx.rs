@@ -3,7 +3,7 @@
 //! a product takes about a third of the time of the f32 AVX-512 kernels. The operands are
 //! rounded to bf16 (8 significant bits, round to nearest even) and every sum is exact f32
 //! arithmetic, which is what mixed-precision training does on GPUs. [`crate::linear`] and
-//! [`crate::mlp`] are the callers, and only where [`crate::Matmul`] asks for it.
+//! [`crate::mlp`] are the callers, and only where [`crate::Products::Bf16`] asks for it.
 
 use std::cell::Cell;
 use std::mem::MaybeUninit;

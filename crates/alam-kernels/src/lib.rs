@@ -12,4 +12,4 @@ mod simd;
 pub use elu::{elu, elu_composed};
 pub use linear::linear;
 pub use mlp::mlp;
-pub use precision::{Matmul, with_matmul};
+pub use precision::Products;

@@ -1,7 +1,7 @@
 //! The linear layer y = x·W + b with an optional ELU, forward and backward, as a burn backend
 //! extension. It works in blocks of rows that stay in cache: each block's product, then its
 //! bias and ELU; backward, dz and the bias sums in one pass. Its products run in f32 (gemm) or,
-//! inside [`crate::with_matmul`], in bf16 on Intel AMX ([`crate::amx`]), where the backward
+//! with [`crate::Products::Bf16`], in bf16 on Intel AMX ([`crate::amx`]), where the backward
 //! does all of a block's work at once. [`crate::mlp`] runs a whole MLP with the same per-block
 //! arithmetic; tests hold both to burn's own ops for equal values and gradients.
 
@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::amx;
 use crate::elu::contiguous_f32;
-use crate::precision::bf16_products;
+use crate::precision::Products;
 use crate::simd::{exp_nonpositive, wide};
 
 /// The extension: a linear layer y = x·W + b, optionally followed by ELU, with its backward.
@@ -32,33 +32,42 @@ use crate::simd::{exp_nonpositive, wide};
 /// pass forms the pre-activation gradient and the bias gradient together.
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedLinear: Backend {
-    /// y = x·W + b, then ELU when `elu`; x is `[rows, in]`, W `[in, out]`, b `[out]`.
-    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self>;
+    /// y = x·W + b, then ELU when `elu`; x is `[rows, in]`, W `[in, out]`, b `[out]`; the
+    /// products (and the backward's) in bf16 on AMX when `bf16`, else in f32.
+    fn fused_linear(
+        x: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        elu: bool,
+        bf16: bool,
+    ) -> FloatTensor<Self>;
 }
 
 /// The fused linear layer's backward, on the backend under autodiff.
 pub trait FusedLinearBackward: Backend {
     /// The backward from the output gradient and the output y (read when `elu`): (dx = dz·Wᵀ
     /// when `w` is given, dW = xᵀ·dz when `x` is, db = the column sums of dz), with dz the
-    /// gradient at the pre-activation.
+    /// gradient at the pre-activation; products in bf16 on AMX when `bf16`.
     fn fused_linear_backward(
         grad: FloatTensor<Self>,
         y: Option<FloatTensor<Self>>,
         x: Option<FloatTensor<Self>>,
         w: Option<FloatTensor<Self>>,
         elu: bool,
+        bf16: bool,
     ) -> (Option<FloatTensor<Self>>, Option<FloatTensor<Self>>, FloatTensor<Self>);
 }
 
 /// `layer(x)`, then ELU when `elu`, through the fused kernels (the CPU backend, with or without
-/// autodiff).
-pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool) -> Tensor<2> {
+/// autodiff), its products (forward and backward) as `products` says.
+pub fn linear(x: Tensor<2>, layer: &burn::nn::Linear, elu: bool, products: Products) -> Tensor<2> {
     let b = layer.bias.as_ref().expect("alam's linear layers have a bias").val();
     Tensor::from_dispatch(<Dispatch as FusedLinear>::fused_linear(
         x.into_dispatch(),
         layer.weight.val().into_dispatch(),
         b.into_dispatch(),
         elu,
+        products.on_amx(),
     ))
 }
 
@@ -154,7 +163,13 @@ pub(crate) fn bias_and_elu(yb: &mut [f32], bias: &[f32], elu: bool) {
 }
 
 impl FusedLinear for Flex {
-    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self> {
+    fn fused_linear(
+        x: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        elu: bool,
+        bf16: bool,
+    ) -> FloatTensor<Self> {
         let (x, m, k) = matrix(&x);
         let (w, kw, n) = matrix(&w);
         let (b, _) = contiguous_f32(&b);
@@ -162,7 +177,7 @@ impl FusedLinear for Flex {
         let bias = b.as_slice::<f32>().expect("contiguous f32");
         assert_eq!(bias.len(), n, "linear: bias length");
         let (xs, ws) = (x.as_slice::<f32>().expect("f32"), w.as_slice::<f32>().expect("f32"));
-        let packed = bf16_products().then(|| amx::PackedRhs::new(ws, false, k, n));
+        let packed = bf16.then(|| amx::PackedRhs::new(ws, false, k, n));
         let mut y: Vec<f32> = Vec::with_capacity(m * n);
         // Each block of rows: its product, then the bias and ELU while it is still in cache.
         y.spare_capacity_mut()[..m * n].par_chunks_mut(ROW_BLOCK * n).zip(xs.par_chunks(ROW_BLOCK * k)).for_each(
@@ -189,8 +204,9 @@ impl FusedLinearBackward for Flex {
         x: Option<FlexTensor>,
         w: Option<FlexTensor>,
         elu: bool,
+        bf16: bool,
     ) -> (Option<FlexTensor>, Option<FlexTensor>, FlexTensor) {
-        if bf16_products() {
+        if bf16 {
             return backward_in_blocks(&grad, y.as_ref(), x.as_ref(), w.as_ref(), elu);
         }
         let (dz, db) = output_backward(grad, y, elu);
@@ -397,6 +413,7 @@ fn weight_backward(x: &FlexTensor, dz: &FlexTensor) -> FlexTensor {
 #[derive(Debug)]
 struct LinearBackward {
     elu: bool,
+    bf16: bool,
 }
 
 impl<B: Backend + FusedLinearBackward> Backward<B, 3> for LinearBackward {
@@ -407,7 +424,7 @@ impl<B: Backend + FusedLinearBackward> Backward<B, 3> for LinearBackward {
         let [node_x, node_w, node_b] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let (x, w, y) = ops.state;
-        let (dx, dw, db) = B::fused_linear_backward(grad, y, x, w, self.elu);
+        let (dx, dw, db) = B::fused_linear_backward(grad, y, x, w, self.elu, self.bf16);
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<B>(node.id, dx);
         }
@@ -421,18 +438,24 @@ impl<B: Backend + FusedLinearBackward> Backward<B, 3> for LinearBackward {
 }
 
 impl<B: Backend + FusedLinear + FusedLinearBackward, C: CheckpointStrategy> FusedLinear for Autodiff<B, C> {
-    fn fused_linear(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>, elu: bool) -> FloatTensor<Self> {
+    fn fused_linear(
+        x: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        elu: bool,
+        bf16: bool,
+    ) -> FloatTensor<Self> {
         let (x_tracked, w_tracked) = (x.is_tracked(), w.is_tracked());
-        let ops = LinearBackward { elu };
+        let ops = LinearBackward { elu, bf16 };
         match ops.prepare::<C>([x.node(), w.node(), b.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
                 let (x, w) = (x.into_primitive(), w.into_primitive());
-                let y = B::fused_linear(x.clone(), w.clone(), b.into_primitive(), elu);
+                let y = B::fused_linear(x.clone(), w.clone(), b.into_primitive(), elu, bf16);
                 let state = (w_tracked.then_some(x), x_tracked.then_some(w), elu.then(|| y.clone()));
                 prep.finish(state, y)
             }
             OpsKind::UnTracked(prep) => {
-                prep.finish(B::fused_linear(x.into_primitive(), w.into_primitive(), b.into_primitive(), elu))
+                prep.finish(B::fused_linear(x.into_primitive(), w.into_primitive(), b.into_primitive(), elu, bf16))
             }
         }
     }

@@ -24,7 +24,7 @@ use rayon::prelude::*;
 use crate::amx;
 use crate::elu::contiguous_f32;
 use crate::linear::{ROW_BLOCK, bias_and_elu, block_backward, block_rows, matrix, sum_in_order, tensor};
-use crate::precision::bf16_products;
+use crate::precision::Products;
 
 /// The extension: an MLP of three or four layers (two or three hidden, as the paper's and the
 /// default config's networks) with ELU after every layer but the last, bf16 products;
@@ -71,12 +71,12 @@ pub trait FusedMlpKernels: Backend {
     ) -> (Option<FloatTensor<Self>>, Vec<FloatTensor<Self>>);
 }
 
-/// The MLP `layers` on x, with ELU between layers: one op while the products run in bf16
-/// ([`crate::with_matmul`]), else [`crate::linear::linear`] layer by layer.
-pub fn mlp(x: Tensor<2>, layers: &[Linear]) -> Tensor<2> {
+/// The MLP `layers` on x, with ELU between layers, its products as `products` says: one op
+/// where they run in bf16 on AMX, else [`crate::linear::linear`] layer by layer.
+pub fn mlp(x: Tensor<2>, layers: &[Linear], products: Products) -> Tensor<2> {
     let n = layers.len();
-    if !bf16_products() || !(3..=4).contains(&n) {
-        return layers.iter().enumerate().fold(x, |x, (i, layer)| crate::linear::linear(x, layer, i + 1 < n));
+    if !products.on_amx() || !(3..=4).contains(&n) {
+        return layers.iter().enumerate().fold(x, |x, (i, layer)| crate::linear::linear(x, layer, i + 1 < n, products));
     }
     let mut p = layers.iter().flat_map(|l| {
         let b = l.bias.as_ref().expect("alam's linear layers have a bias").val();

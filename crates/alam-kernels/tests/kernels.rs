@@ -2,7 +2,7 @@
 //! thread count, bf16 products that are f32 products of bf16 operands.
 
 use alam_kernels::amx::{available, bf16_value};
-use alam_kernels::{Matmul, elu, elu_composed, linear, mlp, with_matmul};
+use alam_kernels::{Products, elu, elu_composed, linear, mlp};
 use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
@@ -99,7 +99,7 @@ fn the_fused_linear_layer_equals_burns_linear_in_value_and_gradients() {
                     bias: Some(burn::module::Param::from_tensor(Tensor::from_data(data(&bs, vec![output]), &device))),
                 };
                 let y = if fused {
-                    linear(x.clone().transpose(), &layer, elu)
+                    linear(x.clone().transpose(), &layer, elu, Products::F32)
                 } else {
                     let z = layer.forward(x.clone().transpose());
                     if elu { elu_composed(z) } else { z }
@@ -136,30 +136,29 @@ fn the_fused_linear_layer_gives_the_same_bits_on_one_two_or_sixty_four_threads()
     let mut rng = Normals::new(9);
     let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.normal()).collect() };
     let (xs, ws, bs) = (draw(rows * input), draw(input * output), draw(output));
-    let run = |matmul| {
+    let run = |products: Products| {
         let data = |v: &Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v.clone(), shape);
         let x = Tensor::<2>::from_data(data(&xs, vec![rows, input]), &device).require_grad();
         let layer = burn::nn::Linear {
             weight: burn::module::Param::from_tensor(Tensor::from_data(data(&ws, vec![input, output]), &device)),
             bias: Some(burn::module::Param::from_tensor(Tensor::from_data(data(&bs, vec![output]), &device))),
         };
-        with_matmul(matmul, || {
-            let y = linear(x.clone(), &layer, true);
-            let grads = y.clone().square().sum().backward();
-            let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
-            let gb = layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
-            [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
-        })
+        let y = linear(x.clone(), &layer, true, products);
+        let grads = y.clone().square().sum().backward();
+        let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        let gb = layer.bias.as_ref().unwrap().val().grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap()), gb]
     };
-    for matmul in [Matmul::F32, Matmul::Auto] {
+    // Bf16: on AMX where the CPU has it, else f32 again.
+    for products in [Products::F32, Products::Bf16] {
         let on =
-            |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(matmul));
+            |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(products));
         let one = on(1);
-        assert!(one == on(2), "the fused linear layer ({matmul:?} products) depends on the thread count");
+        assert!(one == on(2), "the fused linear layer ({products:?} products) depends on the thread count");
         // More workers than cores: a task that waits inside a block's nested parallel packing
         // steals other blocks, which must not find that block's thread-local buffers in use.
         for _ in 0..20 {
-            assert!(one == on(64), "the fused linear layer ({matmul:?} products) on sixty-four threads");
+            assert!(one == on(64), "the fused linear layer ({products:?} products) on sixty-four threads");
         }
     }
 }
@@ -179,7 +178,7 @@ fn the_fused_linear_layer_in_bf16_is_burns_linear_of_the_bf16_operands() {
         let (xs, ws, bs, cs) = (draw(rows * input), draw(input * output), draw(output), draw(rows * output));
         // Without an ELU the output gradient is `c` itself, so every product's operands are
         // inputs of the test: burn's f32 linear of their bf16 values is what bf16 must give.
-        let run = |matmul: Matmul, round: bool| {
+        let run = |products: Products, round: bool| {
             let r = |v: &Vec<f32>| -> Vec<f32> { v.iter().map(|&x| if round { bf16_value(x) } else { x }).collect() };
             let data = |v: Vec<f32>, shape: Vec<usize>| burn::tensor::TensorData::new(v, shape);
             let x = Tensor::<2>::from_data(data(r(&xs), vec![rows, input]), &device).require_grad();
@@ -191,14 +190,12 @@ fn the_fused_linear_layer_in_bf16_is_burns_linear_of_the_bf16_operands() {
                 ))),
             };
             let c = Tensor::<2>::from_data(data(r(&cs), vec![rows, output]), &device);
-            with_matmul(matmul, || {
-                let y = linear(x.clone(), &layer, false);
-                let grads = (y.clone() * c).sum().backward();
-                let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
-                [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap())]
-            })
+            let y = linear(x.clone(), &layer, false, products);
+            let grads = (y.clone() * c).sum().backward();
+            let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+            [v(y.inner()), v(x.grad(&grads).unwrap()), v(layer.weight.val().grad(&grads).unwrap())]
         };
-        let (bf16, reference, f32) = (run(Matmul::Bf16, false), run(Matmul::F32, true), run(Matmul::F32, false));
+        let (bf16, reference, f32) = (run(Products::Bf16, false), run(Products::F32, true), run(Products::F32, false));
         for (what, ((a, b), c)) in
             ["value", "input gradient", "weight gradient"].iter().zip(bf16.iter().zip(&reference).zip(&f32))
         {
@@ -236,23 +233,21 @@ fn the_fused_mlp_gives_the_layer_by_layer_values_and_gradients_bit_for_bit() {
         let out = *sizes.last().unwrap();
         let c = Tensor::<2>::from_data(data(draw(rows * out), vec![rows, out]), &device);
         let run = |fused: bool| {
-            with_matmul(Matmul::Bf16, || {
-                let n = layers.len();
-                let y = if fused {
-                    mlp(x.clone(), &layers)
-                } else {
-                    layers.iter().enumerate().fold(x.clone(), |x, (i, l)| linear(x, l, i + 1 < n))
-                };
-                let grads = (y.clone() * c.clone()).sum().backward();
-                let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
-                let mut all = vec![v(y.inner()), v(x.grad(&grads).unwrap())];
-                for l in &layers {
-                    all.push(v(l.weight.val().grad(&grads).unwrap()));
-                    let b = l.bias.as_ref().unwrap().val().grad(&grads).unwrap();
-                    all.push(b.into_data().try_to_vec::<f32>().unwrap());
-                }
-                all
-            })
+            let n = layers.len();
+            let y = if fused {
+                mlp(x.clone(), &layers, Products::Bf16)
+            } else {
+                layers.iter().enumerate().fold(x.clone(), |x, (i, l)| linear(x, l, i + 1 < n, Products::Bf16))
+            };
+            let grads = (y.clone() * c.clone()).sum().backward();
+            let v = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+            let mut all = vec![v(y.inner()), v(x.grad(&grads).unwrap())];
+            for l in &layers {
+                all.push(v(l.weight.val().grad(&grads).unwrap()));
+                let b = l.bias.as_ref().unwrap().val().grad(&grads).unwrap();
+                all.push(b.into_data().try_to_vec::<f32>().unwrap());
+            }
+            all
         };
         let on = |threads, fused| {
             rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run(fused))

@@ -14,8 +14,7 @@ pub mod storage;
 pub mod student;
 pub mod symmetry;
 
-pub use alam_kernels::Matmul;
 pub use checkpoint::CheckpointError;
 pub use env::{Transition, VecEnv};
-pub use ppo::{Ppo, PpoConfig, UpdateStats};
+pub use ppo::{Matmul, Ppo, PpoConfig, UpdateStats};
 pub use runner::{IterationStats, RolloutState, Runner};

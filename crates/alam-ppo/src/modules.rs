@@ -1,6 +1,7 @@
 //! Networks: MLPs with ELU, the Gaussian actor-critic with a state-independent std, and the
 //! privileged encoder μ_pr (paper Fig. 2).
 
+use alam_kernels::Products;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -44,9 +45,15 @@ impl Mlp {
         Self { layers: sizes.windows(2).map(|w| linear(w[0], w[1], rng, device)).collect() }
     }
 
-    /// Applies the network to a batch `[rows, input]`.
+    /// Applies the network to a batch `[rows, input]`, its products in f32.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        alam_kernels::mlp(x, &self.layers)
+        self.forward_in(x, Products::F32)
+    }
+
+    /// Applies the network to a batch `[rows, input]`, its products (and their backward) as
+    /// `products` says.
+    pub fn forward_in(&self, x: Tensor<2>, products: Products) -> Tensor<2> {
+        alam_kernels::mlp(x, &self.layers, products)
     }
 }
 
@@ -113,9 +120,9 @@ impl ActorCritic {
     }
 
     /// The policy input: observations, with z = μ_pr(privileged) appended when there is an encoder.
-    pub fn input(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>) -> Tensor<2> {
+    pub fn input(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>, products: Products) -> Tensor<2> {
         match (&self.encoder, privileged) {
-            (Some(enc), Some(p)) => Tensor::cat(vec![obs, enc.forward(p)], 1),
+            (Some(enc), Some(p)) => Tensor::cat(vec![obs, enc.forward_in(p, products)], 1),
             _ => obs,
         }
     }
@@ -125,14 +132,14 @@ impl ActorCritic {
         self.actor.forward(Tensor::cat(vec![obs, latent], 1))
     }
 
-    /// Action means only (deployment and eval: no critic).
-    pub fn actor_forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>) -> Tensor<2> {
-        self.actor.forward(self.input(obs, privileged))
+    /// Action means only (no critic).
+    pub fn actor_forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>, products: Products) -> Tensor<2> {
+        self.actor.forward_in(self.input(obs, privileged, products), products)
     }
 
     /// Action means and values for a batch.
-    pub fn forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>) -> (Tensor<2>, Tensor<2>) {
-        let x = self.input(obs, privileged);
-        (self.actor.forward(x.clone()), self.critic.forward(x))
+    pub fn forward(&self, obs: Tensor<2>, privileged: Option<Tensor<2>>, products: Products) -> (Tensor<2>, Tensor<2>) {
+        let x = self.input(obs, privileged, products);
+        (self.actor.forward_in(x.clone(), products), self.critic.forward_in(x, products))
     }
 }

@@ -11,7 +11,39 @@ use crate::modules::{ActorCritic, NetworkConfig};
 use crate::rng::LearnerRng;
 use crate::storage::Rollout;
 use crate::symmetry::{NormalisedSymmetry, SymmetryConfig};
-use alam_kernels::{Matmul, with_matmul};
+use alam_kernels::{Products, amx};
+
+/// What the PPO update's matrix products compute in (a setting; [`Matmul::products`] is what
+/// it gives on this CPU).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Matmul {
+    /// f32 operands and sums (gemm's AVX-512 / AVX2 kernels).
+    #[default]
+    F32,
+    /// Operands rounded to bf16, f32 sums, on Intel AMX (mixed precision); needs AMX-BF16.
+    Bf16,
+    /// bf16 where the CPU has AMX-BF16, f32 elsewhere.
+    Auto,
+}
+
+impl Matmul {
+    /// The products this setting gives on this CPU (`Bf16` without AMX-BF16 gives f32:
+    /// callers refuse that setting first, with [`Matmul::check`]).
+    pub fn products(self) -> Products {
+        if self != Matmul::F32 && amx::available() { Products::Bf16 } else { Products::F32 }
+    }
+
+    /// An error naming `key` where `Bf16` is asked of a CPU without AMX-BF16.
+    pub fn check(self, key: &str) -> Result<(), String> {
+        if self == Matmul::Bf16 && !amx::available() {
+            return Err(format!(
+                "{key} = \"bf16\" needs a CPU with AMX-BF16 (Intel Xeon 4th generation or later), which this one is not; use \"auto\" or \"f32\""
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// PPO settings (defaults: rsl_rl's, REFERENCE.md §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -351,7 +383,7 @@ impl Ppo {
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        let mu = valid.actor_forward(tensor2(obs.to_vec(), rows, self.obs, &device), p);
+        let mu = valid.actor_forward(tensor2(obs.to_vec(), rows, self.obs, &device), p, Products::F32);
         for (i, m) in to_vec(mu).into_iter().enumerate() {
             actions[i] = m * mask[i];
         }
@@ -388,20 +420,13 @@ impl Ppo {
         let valid = self.model().valid();
         let device = self.device.clone().inner();
         let p = self.privileged_tensor(privileged, rows, &device);
-        with_matmul(self.cfg.matmul, || valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p))
-    }
-
-    /// The PPO update over a rollout whose returns and advantages are computed. With
-    /// `symmetry` (the env's mirror on the rollout's normalised inputs) the update uses it as
-    /// [`PpoConfig::symmetry`] says; without it, it does not.
-    pub fn update(&mut self, ro: &Rollout, symmetry: Option<&NormalisedSymmetry>) -> UpdateStats {
-        with_matmul(self.cfg.matmul, || self.update_with_current_products(ro, symmetry))
+        valid.forward(tensor2(obs.to_vec(), rows, self.obs, &device), p, self.cfg.matmul.products())
     }
 
     /// PPO's clipped surrogate, clipped value loss and entropy on one mini-batch, and the
     /// masked action means.
     fn losses(&self, b: MiniBatch) -> (Tensor<1>, Tensor<1>, Tensor<1>, Tensor<2>) {
-        let (mu, v) = self.model().forward(b.obs, b.privileged);
+        let (mu, v) = self.model().forward(b.obs, b.privileged, self.cfg.matmul.products());
         let log_std = self.model().log_std.val();
         let log_prob = masked_log_prob(mu.clone(), log_std.clone(), b.act, b.mask.clone());
         let entropy = ((log_std.unsqueeze::<2>() + 0.5 + LOG_SQRT_2PI) * b.mask.clone()).sum_dim(1).mean();
@@ -415,7 +440,10 @@ impl Ppo {
         (policy_loss, value_loss, entropy, mu)
     }
 
-    fn update_with_current_products(&mut self, ro: &Rollout, symmetry: Option<&NormalisedSymmetry>) -> UpdateStats {
+    /// The PPO update over a rollout whose returns and advantages are computed. With
+    /// `symmetry` (the env's mirror on the rollout's normalised inputs) the update uses it as
+    /// [`PpoConfig::symmetry`] says; without it, it does not.
+    pub fn update(&mut self, ro: &Rollout, symmetry: Option<&NormalisedSymmetry>) -> UpdateStats {
         let sym_cfg = self.cfg.symmetry.clone();
         let symmetry = symmetry.filter(|_| sym_cfg.active());
         let n = ro.len();
@@ -475,7 +503,7 @@ impl Ppo {
                     // else only a statistic (augmentation alone).
                     let mu_m = mirrored_mu.unwrap_or_else(|| {
                         let p = use_privileged.then(|| tensor2(m_priv.clone(), rows, pd, dev));
-                        self.model().actor_forward(tensor2(m_obs.clone(), rows, d, dev), p)
+                        self.model().actor_forward(tensor2(m_obs.clone(), rows, d, dev), p, self.cfg.matmul.products())
                             * tensor2(m_mask.clone(), rows, a, dev)
                     });
                     let target = tensor2(m.actions.apply(&new_mu), rows, a, dev);
