@@ -157,6 +157,20 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
             );
         }
         saved.check_machine().map_err(anyhow::Error::msg)?;
+        // A run trained with --stage S --from DIR holds S's checkpoints and none of stage 1's:
+        // resumed as a whole run, it would start stage 1 from scratch in that folder.
+        if only.is_none() && !run.stage_dir(Stage::Locomotion).exists() {
+            let later = [Stage::Adaptation, Stage::Manipulation].into_iter().find(|&s| run.stage_dir(s).exists());
+            if let Some(stage) = later {
+                anyhow::bail!(
+                    "--resume: {} holds {} checkpoints and no locomotion stage (it was trained with --stage {} --from DIR); resume it with --stage {} --from DIR",
+                    a.out.display(),
+                    stage.name(),
+                    stage.name(),
+                    stage.name()
+                );
+            }
+        }
         saved
     } else {
         let mut cfg = given.unwrap_or_else(TrainConfig::embedded_default);
@@ -175,6 +189,14 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
         cfg.seed = seed;
     }
     let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;
+    // How to resume this run: its own --stage and --from where it was given them.
+    let resume_hint = match &only {
+        Some((stage, from)) if *from != a.out => {
+            format!(" --stage {} --from {}", stage.name(), from.display())
+        }
+        Some((stage, _)) => format!(" --stage {}", stage.name()),
+        None => String::new(),
+    };
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
@@ -184,7 +206,7 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),
         TrainOutcome::Interrupted { stage, iteration } => eprintln!(
-            "interrupted after {} iteration {iteration}; checkpoint saved. Resume with: alam train --out {} --resume",
+            "interrupted after {} iteration {iteration}; checkpoint saved. Resume with: alam train --out {} --resume{resume_hint}",
             stage.name(),
             a.out.display()
         ),

@@ -318,6 +318,13 @@ fn a_finished_run_is_not_overwritten_and_bad_checkpoints_are_clean_errors() {
     // --force starts over.
     ok(&alam(&["train", "--config", &smoke, "--out", out, "--force"]));
     assert!(out_dir.join("manipulation/final").is_dir());
+    // A run of one stage on another's is resumed with its --stage and --from, never as a
+    // whole run (that would train stage 1 from scratch in its folder).
+    let next_dir = next.to_str().unwrap();
+    ok(&alam(&["train", "--config", &smoke, "--out", next_dir, "--stage", "manipulation", "--from", out]));
+    assert_clean_error(&alam(&["train", "--out", next_dir, "--resume"]), "resume it with --stage manipulation --from");
+    assert!(!next.join("locomotion").exists(), "a refused resume starts no stage");
+    ok(&alam(&["train", "--out", next_dir, "--resume", "--stage", "manipulation", "--from", out]));
 }
 
 /// Spawns `alam train --config config --out out_dir` and reads its stderr up to the first line
