@@ -161,6 +161,9 @@ pub struct DeployConfig {
     /// goes back to its stance over this many seconds first).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub manipulation_return_seconds: Option<f32>,
+    /// `task.manipulation_command_limit` as deployed (the planar norm a_cmd is capped at).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub manipulation_command_limit: Option<f32>,
 }
 
 /// The whole training config.
@@ -262,6 +265,9 @@ impl TrainConfig {
         if let Some(t) = self.deploy.manipulation_return_seconds {
             task.manipulation_return_seconds = t;
         }
+        if let Some(l) = self.deploy.manipulation_command_limit {
+            task.manipulation_command_limit = l;
+        }
         task
     }
 
@@ -305,6 +311,9 @@ impl TrainConfig {
         }
         if self.locomotion.ppo.network.latent == 0 {
             return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
+        }
+        if let Some(l) = self.deploy.manipulation_command_limit {
+            non_negative("deploy.manipulation_command_limit", l)?;
         }
         if let Some(t) = self.deploy.manipulation_return_seconds {
             non_negative("deploy.manipulation_return_seconds", t)?;
@@ -396,10 +405,12 @@ mod tests {
 
     #[test]
     fn the_deploy_section_changes_the_deployed_task_only() {
-        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\n";
+        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\nmanipulation_command_limit = 1.2\n";
         let cfg = TrainConfig::from_toml(text, "t.toml").unwrap();
         assert_eq!(cfg.task.manipulation_return_seconds, 0.1, "training reads the task's value");
+        assert_eq!(cfg.task.manipulation_command_limit, 0.0);
         assert_eq!(cfg.deployed_task().manipulation_return_seconds, 0.5);
+        assert_eq!(cfg.deployed_task().manipulation_command_limit, 1.2);
         let again = TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap();
         assert_eq!(again, cfg, "a run folder's config.toml keeps the section");
         let bad = TrainConfig::from_toml("[deploy]\nmanipulation_return_seconds = -1.0\n", "bad.toml");

@@ -111,6 +111,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_seconds", Positive),
     ("log.tracking_curve_goals", Any),
     ("deploy.manipulation_return_seconds", NonNegative),
+    ("deploy.manipulation_command_limit", NonNegative),
 ];
 
 #[test]
