@@ -22,6 +22,9 @@ pub struct ObsTerm {
     pub scale: Vec<f32>,
     /// Half-width of the uniform noise added to the raw value during training, per element.
     pub noise: Vec<f32>,
+    /// What the raw value is, in a sentence: frame, reference point, units, formula and the
+    /// constants it needs (`policy.json` carries it, so a deployer can write the observation).
+    pub definition: &'static str,
     /// What the term becomes under the robot's left–right mirror.
     #[serde(skip)]
     pub mirror: Mirror,
@@ -100,19 +103,58 @@ pub mod scales {
     pub const DOF_VEL: f32 = 0.05;
 }
 
-fn term(name: &'static str, size: usize, scale: f32, noise: f32, mirror: Mirror) -> ObsTerm {
-    ObsTerm { name, size, scale: vec![scale; size], noise: vec![noise; size], mirror }
+fn term(name: &'static str, size: usize, scale: f32, noise: f32, mirror: Mirror, definition: &'static str) -> ObsTerm {
+    ObsTerm { name, size, scale: vec![scale; size], noise: vec![noise; size], definition, mirror }
 }
+
+/// ℓ's definition, in both policies' inputs.
+const LEG_STATE: &str =
+    "ℓ per leg in leg_order: 1 for a locomotion leg, 0 for the manipulation leg (all 1 on four legs)";
 
 /// Proprioception (Table 1): g, θ̇_B, q − q_init, q̇, b, r_B.
 fn proprioception() -> Vec<ObsTerm> {
     vec![
-        term("projected_gravity", 3, 1.0, 0.05, Mirror::Vector),
-        term("base_ang_vel", 3, scales::ANG_VEL, 0.2, Mirror::Axial),
-        term("joint_pos", 12, scales::DOF_POS, 0.01, Mirror::JointAngles),
-        term("joint_vel", 12, scales::DOF_VEL, 1.5, Mirror::JointAngles),
-        term("foot_contact", 4, 1.0, 0.0, Mirror::PerLeg),
-        term("foot_pos_base", 12, 1.0, 0.005, Mirror::PerLegVector),
+        term(
+            "projected_gravity",
+            3,
+            1.0,
+            0.05,
+            Mirror::Vector,
+            "the unit gravity direction (0, 0, −1) of the world expressed in the trunk frame (x forward, y left, z up), dimensionless",
+        ),
+        term(
+            "base_ang_vel",
+            3,
+            scales::ANG_VEL,
+            0.2,
+            Mirror::Axial,
+            "the trunk's angular velocity in the trunk frame, rad/s",
+        ),
+        term(
+            "joint_pos",
+            12,
+            scales::DOF_POS,
+            0.01,
+            Mirror::JointAngles,
+            "q − default_joint_positions, rad, in joint_names order",
+        ),
+        term("joint_vel", 12, scales::DOF_VEL, 1.5, Mirror::JointAngles, "q̇, rad/s, in joint_names order"),
+        term(
+            "foot_contact",
+            4,
+            1.0,
+            0.0,
+            Mirror::PerLeg,
+            "per leg in leg_order: 1 where the ground's normal (world z) force on the foot exceeds 1 N, else 0",
+        ),
+        term(
+            "foot_pos_base",
+            12,
+            1.0,
+            0.005,
+            Mirror::PerLegVector,
+            "per leg in leg_order: the foot point (the calf's foot sphere centre, URDF foot link) minus the trunk origin, in the trunk frame, m",
+        ),
     ]
 }
 
@@ -120,15 +162,16 @@ impl ObsLayout {
     /// Locomotion policy input: proprioception, ℓ, base command c, last locomotion action.
     pub fn locomotion() -> Self {
         let mut terms = proprioception();
-        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg));
+        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg, LEG_STATE));
         terms.push(ObsTerm {
             name: "base_command",
             size: 3,
             scale: vec![scales::LIN_VEL, scales::LIN_VEL, scales::ANG_VEL],
             noise: vec![0.0; 3],
+            definition: "c = (v_x, v_y in m/s in the trunk frame, yaw rate in rad/s): the base command in force (in the manipulation task from a_cmd: see base_command_from_action)",
             mirror: Mirror::BaseCommand,
         });
-        terms.push(term("last_action", 12, 1.0, 0.0, Mirror::JointAngles));
+        terms.push(term("last_action", 12, 1.0, 0.0, Mirror::JointAngles, "the locomotion policy's previous output actions (12, joint_names order) with the manipulation leg's three set to 0; zeros at an episode's start"));
         Self { name: "locomotion", terms }
     }
 
@@ -136,15 +179,57 @@ impl ObsLayout {
     /// `base_velocity` the base's linear velocity v_B as well (legged_gym's teacher input; not
     /// in the paper's Table 1).
     pub fn privileged(base_velocity: bool) -> Self {
-        let mut terms = vec![term("cof_velocity", 3, scales::LIN_VEL, 0.0, Mirror::Vector)];
+        let mut terms = vec![term(
+            "cof_velocity",
+            3,
+            scales::LIN_VEL,
+            0.0,
+            Mirror::Vector,
+            "v_cof: the mean world velocity of the locomotion legs' foot points, in the trunk frame, m/s (training only)",
+        )];
         if base_velocity {
-            terms.push(term("base_lin_vel", 3, scales::LIN_VEL, 0.0, Mirror::Vector));
+            terms.push(term(
+                "base_lin_vel",
+                3,
+                scales::LIN_VEL,
+                0.0,
+                Mirror::Vector,
+                "the trunk's linear velocity in the trunk frame, m/s (training only)",
+            ));
         }
         terms.extend([
-            term("com_base", 3, 1.0, 0.0, Mirror::Vector),
-            term("payload", 1, 1.0, 0.0, Mirror::Invariant),
-            term("friction", 1, 1.0, 0.0, Mirror::Invariant),
-            term("motor_strength", 12, 1.0, 0.0, Mirror::PerJoint),
+            term(
+                "com_base",
+                3,
+                1.0,
+                0.0,
+                Mirror::Vector,
+                "the whole robot's centre of mass minus the trunk origin, in the trunk frame, m (training only)",
+            ),
+            term(
+                "payload",
+                1,
+                1.0,
+                0.0,
+                Mirror::Invariant,
+                "the extra trunk mass drawn by domain randomisation, kg (training only)",
+            ),
+            term(
+                "friction",
+                1,
+                1.0,
+                0.0,
+                Mirror::Invariant,
+                "the foot–ground friction coefficient drawn by domain randomisation (training only)",
+            ),
+            term(
+                "motor_strength",
+                12,
+                1.0,
+                0.0,
+                Mirror::PerJoint,
+                "each joint's torque multiplier drawn by domain randomisation, joint_names order (training only)",
+            ),
         ]);
         Self { name: "privileged", terms }
     }
@@ -152,11 +237,18 @@ impl ObsLayout {
     /// Manipulation & base-command policy input: proprioception, G_B, Ĝ_B, ℓ, r̂_B, last action.
     pub fn manipulation() -> Self {
         let mut terms = proprioception();
-        terms.push(term("goal_base", 3, 1.0, 0.0, Mirror::Vector));
-        terms.push(term("projected_goal_base", 3, 1.0, 0.0, Mirror::Vector));
-        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg));
-        terms.push(term("manipulation_foot_base", 3, 1.0, 0.005, Mirror::Vector));
-        terms.push(term("last_action", 6, 1.0, 0.0, Mirror::ManipulationAction));
+        terms.push(term("goal_base", 3, 1.0, 0.0, Mirror::Vector, "G_B: the goal minus the trunk origin, in the trunk frame, m; its horizontal part capped at observed_goal_max_distance_m where that is > 0 (direction and height kept)"));
+        terms.push(term("projected_goal_base", 3, 1.0, 0.0, Mirror::Vector, "Ĝ_B: the true G_B (uncapped) projected onto the manipulation leg's reach sphere, the point of the sphere about its hip (hip_positions_base) of radius max_reach_m nearest G_B, or G_B itself inside it, trunk frame, m"));
+        terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg, LEG_STATE));
+        terms.push(term(
+            "manipulation_foot_base",
+            3,
+            1.0,
+            0.005,
+            Mirror::Vector,
+            "r̂_B: the manipulation leg's foot point (as foot_pos_base) in the trunk frame, m",
+        ));
+        terms.push(term("last_action", 6, 1.0, 0.0, Mirror::ManipulationAction, "the manipulation policy's previous output (a_man: 3 joint offsets of the manipulation leg, then a_cmd: 3), unmasked; zeros at an episode's start"));
         Self { name: "manipulation", terms }
     }
 
@@ -299,6 +391,17 @@ mod tests {
     fn block<'a>(layout: &ObsLayout, x: &'a [f32], name: &str) -> &'a [f32] {
         let (off, t) = layout.find(name).unwrap();
         &x[off..off + t.size]
+    }
+
+    #[test]
+    fn every_term_of_every_layout_says_what_it_is() {
+        let layouts = [ObsLayout::locomotion(), ObsLayout::manipulation(), ObsLayout::privileged(true)];
+        for t in layouts.iter().flat_map(|l| &l.terms) {
+            assert!(t.definition.len() > 30, "{}: a definition of a sentence, got {:?}", t.name, t.definition);
+            let vector = !t.name.starts_with("joint")
+                && (t.name.ends_with("_base") || t.name.contains("vel") || t.name.contains("gravity"));
+            assert!(!vector || t.definition.contains("frame"), "{}: a vector's definition names its frame", t.name);
+        }
     }
 
     #[test]

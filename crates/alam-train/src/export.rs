@@ -10,7 +10,7 @@ use std::sync::Arc;
 use crate::onnx::{Dim, Graph};
 use alam_ppo::student::Student;
 use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
-use alam_robot::{LEG_NAMES, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};
+use alam_robot::{LEG_NAMES, LegKinematics, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ObsLayout};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::Tensor;
@@ -245,8 +245,11 @@ pub fn export_run(
         "pd_gains": { "kp": task.sim.kp, "kd": task.sim.kd },
         "joint_names": (0..NUM_JOINTS).map(joint_name).collect::<Vec<_>>(),
         "leg_order": LEG_NAMES,
+        "hip_positions_base_m": (0..4).map(|l| { let h = LegKinematics::new(model, l).hip_position(); [h.x, h.y, h.z] }).collect::<Vec<_>>(),
+        "max_reach_m": (0..4).map(|l| LegKinematics::new(model, l).max_reach()).collect::<Vec<_>>(),
         "default_joint_positions": default_joint_pose(),
-        "joint_targets": "q_target = default_joint_positions + action_scale × actions for the locomotion legs; the manipulation leg's joints follow a_man (see README)",
+        "joint_targets": "q_target = default_joint_positions + action_scale × actions for the locomotion legs (leg_state 1); the manipulation leg's three joints: action_scale × a_man + q_man, q_man its joint positions when the manipulation policy observed them (§3.1.1); PD torques kp·(q_target − q) − kd·q̇, clipped to each joint's effort limit (URDF), every sim_dt, targets held for decimation sim steps",
+        "fall": format!("an episode ends as a fall when |roll| or |pitch| of the trunk exceeds {} rad{}{}", task.sim.fall_tilt, if task.sim.fall_on_trunk_contact { ", or the trunk touches the ground" } else { "" }, if task.sim.fall_on_thigh_contact { ", or a thigh does" } else { "" }),
         "leg_selection": task.leg_selection,
         "leg_hysteresis_m": task.leg_hysteresis,
         "manipulation_hold_seconds": task.manipulation_hold_seconds,

@@ -83,6 +83,16 @@ fn check(run: &RunDir) {
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("policy.json")).unwrap()).unwrap();
     assert_eq!(meta["locomotion"]["history_length"], h);
     assert_eq!(meta["joint_names"].as_array().unwrap().len(), 12);
+    // Every input term says what it is, and the constants its definitions name are there.
+    for policy in ["locomotion", "manipulation"] {
+        let terms = meta[policy]["observation"]["terms"].as_array().expect("the observation's terms");
+        for t in terms {
+            let d = t["definition"].as_str().unwrap_or_default();
+            assert!(d.len() > 30, "{policy}.{}: no definition", t["name"]);
+        }
+    }
+    assert_eq!(meta["hip_positions_base_m"].as_array().map(|a| a.len()), Some(4));
+    assert_eq!(meta["max_reach_m"].as_array().map(|a| a.len()), Some(4));
     // What a deployer needs to hand the manipulation role from leg to leg, as deployed.
     let deployed = p.config.deployed_task();
     assert_eq!(meta["manipulation_hold_seconds"].as_f64(), Some(deployed.manipulation_hold_seconds as f64));
