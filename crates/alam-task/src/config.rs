@@ -40,10 +40,9 @@ pub struct TaskConfig {
     /// start); 0: c follows a_cmd at once, as the paper.
     pub command_slew_seconds: f32,
     /// Manipulation task: the planar part (v_x, v_y) of a_cmd is capped at this norm before it
-    /// is scaled to the command ranges, so c stays within that fraction of the ranges'
+    /// is scaled to the command ranges, so c stays within that multiple of the ranges'
     /// inscribed ellipse and a_cmd cannot hold the box's corners (full speed back or ahead and
-    /// sideways at once, where stage 1's policy is weakest); 0: every a_cmd clamped to the box,
-    /// as the paper.
+    /// sideways at once); 0: every a_cmd clamped to the box, as the paper.
     pub manipulation_command_limit: f32,
     /// Manipulation task: seconds a leg holds its stance after it takes the manipulation role
     /// (at an episode's start and at each change of leg) before a_man moves it, as stage 1's
