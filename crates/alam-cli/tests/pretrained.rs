@@ -83,3 +83,47 @@ fn the_shipped_run_tracks_its_goals_plays_and_exports() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 21: the shipped run's export driven in MuJoCo by `scripts/sim2sim_mujoco.py` from the
+/// export alone (a few seconds of each experiment on alam's URDF), and its results.json read
+/// back by `alam eval --compare`. The script also checks the ONNX graphs against policy.json's
+/// test vectors. Set `ALAM_PYTHON` to use another interpreter than `python3`.
+#[test]
+#[ignore = "needs python3 with scripts/requirements.txt (mujoco, onnxruntime, numpy)"]
+fn the_export_runs_in_mujoco_from_policy_json_alone() {
+    let (run, dir) = (pretrained(), scratch("mujoco"));
+    let export = dir.join("export");
+    ok(&alam(&["export-weights", "--run", &run, "--out", export.to_str().unwrap()]));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/sim2sim_mujoco.py");
+    let results = dir.join("mujoco.json");
+    let python = std::env::var("ALAM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(&script)
+        .arg(&export)
+        .args(["--out", results.to_str().unwrap(), "--experiment", "locomotion,tracking,shuttle"])
+        .args(["--locomotion-episodes", "4", "--four-leg-episodes", "4", "--seconds", "4", "--tracking-goals", "4"])
+        .output()
+        .unwrap_or_else(|e| panic!("{python}: {e}"));
+    ok(&out);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&results).unwrap()).unwrap();
+    let loco = &r["locomotion"];
+    assert_eq!(loco["three_leg"]["episodes"], 4, "{loco}");
+    assert_eq!(loco["four_leg"]["episodes"], 4, "{loco}");
+    assert_eq!(loco["three_leg"]["by_leg"].as_object().map(|m| m.len()), Some(4), "{loco}");
+    // Measured when written (MuJoCo 4.2.0): no falls, ‖v_xy error‖ 0.04–0.11 m/s, tracking
+    // 1.2 cm on 4 goals, 10/10 shuttle touches. A layout or frame error would fall or miss.
+    for set in ["three_leg", "four_leg"] {
+        assert!(loco[set]["fall_rate"].as_f64().unwrap() <= 0.25, "{set}: {loco}");
+        assert!(loco[set]["lin_vel_error_mps"].as_f64().unwrap() < 0.3, "{set}: {loco}");
+    }
+    let t = &r["tracking"];
+    assert_eq!(t["trials"].as_array().map(Vec::len), Some(4));
+    assert!(t["mean_error_m"].as_f64().is_some_and(|e| e < 0.05), "{}", t["mean_error_m"]);
+    assert!(r["shuttle"]["mean_touches"].as_f64().unwrap() >= 2.0, "{}", r["shuttle"]);
+    let out = alam(&["eval", "--compare", results.to_str().unwrap()]);
+    ok(&out);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.lines().next().unwrap().contains("mujoco"), "{table}");
+    assert!(table.lines().any(|l| l.starts_with("| tracking: mean error, cm |")), "{table}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

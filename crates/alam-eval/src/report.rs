@@ -266,16 +266,25 @@ pub fn markdown(r: &Results) -> String {
     md
 }
 
-/// Reads the results of an eval folder, or of a run folder's default eval folder `eval/`.
+/// Reads a results file, the results of an eval folder, or those of a run folder's default
+/// eval folder `eval/`.
 pub fn read_results(dir: &Path) -> Result<Results, EvalError> {
     let direct = dir.join(RESULTS_FILE);
-    let path = if direct.is_file() { direct } else { dir.join("eval").join(RESULTS_FILE) };
+    let path = if dir.is_file() {
+        dir.to_path_buf()
+    } else if direct.is_file() {
+        direct
+    } else {
+        dir.join("eval").join(RESULTS_FILE)
+    };
     let text = std::fs::read_to_string(&path)
         .map_err(|e| EvalError::Read(path.clone(), format!("{e} (run `alam eval --run RUN` first)")))?;
     serde_json::from_str(&text).map_err(|e| EvalError::Read(path.clone(), format!("not an alam results file: {e}")))
 }
 
-/// One Markdown table of the headline figures of several evals, a column each.
+/// One Markdown table of the headline figures of several evals (eval or run folders, or
+/// results files such as `scripts/sim2sim_mujoco.py`'s), a column each, headed by where it
+/// came from and the simulator that measured it.
 pub fn compare(dirs: &[PathBuf]) -> Result<String, EvalError> {
     let all: Vec<Results> = dirs.iter().map(|d| read_results(d)).collect::<Result<_, _>>()?;
     let mut metrics: Vec<&'static str> = Vec::new();
@@ -290,7 +299,11 @@ pub fn compare(dirs: &[PathBuf]) -> Result<String, EvalError> {
         }
     }
     let mut md = String::new();
-    let names: Vec<String> = dirs.iter().map(|d| format!("`{}`", d.display())).collect();
+    let names: Vec<String> = dirs
+        .iter()
+        .zip(&all)
+        .map(|(d, r)| format!("`{}` ({})", d.display(), r.simulator.as_deref().unwrap_or("rapier")))
+        .collect();
     let _ = writeln!(md, "| metric | {} | paper (ALaM) |", names.join(" | "));
     let _ = writeln!(md, "|---|{}---|", "---|".repeat(dirs.len()));
     for m in metrics {

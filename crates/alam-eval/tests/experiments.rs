@@ -151,6 +151,15 @@ fn an_eval_writes_results_figures_and_trajectories_that_read_back() {
     let table = report::compare(&[out.clone(), out.clone()]).unwrap();
     assert!(table.lines().any(|l| l.starts_with("| tracking: mean error, cm |")), "{table}");
     assert_eq!(table.lines().next().unwrap().matches('|').count(), 5, "metric, two evals, paper");
+    // A results file of another simulator (scripts/sim2sim_mujoco.py writes the same keys).
+    let mut other: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    other["simulator"] = "mujoco 4.2.0, urdf: go1.urdf".into();
+    let file = out.join("other.json");
+    std::fs::write(&file, other.to_string()).unwrap();
+    let table = report::compare(&[out.clone(), file]).unwrap();
+    let header = table.lines().next().unwrap();
+    assert!(header.contains("(rapier)") && header.contains("other.json` (mujoco 4.2.0, urdf: go1.urdf)"), "{header}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

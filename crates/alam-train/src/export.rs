@@ -252,6 +252,8 @@ pub fn export_run(
         "fall": format!("an episode ends as a fall when |roll| or |pitch| of the trunk exceeds {} rad{}{}", task.sim.fall_tilt, if task.sim.fall_on_trunk_contact { ", or the trunk touches the ground" } else { "" }, if task.sim.fall_on_thigh_contact { ", or a thigh does" } else { "" }),
         "leg_selection": task.leg_selection,
         "leg_hysteresis_m": task.leg_hysteresis,
+        "leg_selection_rule": "nearest: when a goal is set and after every policy step, the leg whose hip (hip_positions_base_m) is nearest the goal in the trunk frame; the leg in the role keeps it unless another hip is nearer by more than leg_hysteresis_m; a new goal forgets the leg in the role (the nearest hip wins). { fixed = LEG }: always that leg",
+        "step_order": "each policy step: the manipulation observation, the manipulation policy (a_man, a_cmd), the base command from a_cmd and the manipulation leg's targets from the joint positions just observed, the locomotion observation with that command, the locomotion policy, the PD targets held for decimation sim steps, then the leg selection on the new state",
         "manipulation_hold_seconds": task.manipulation_hold_seconds,
         "manipulation_return_seconds": task.manipulation_return_seconds,
         "leg_hand_over": "when the selection picks another leg, the old leg keeps the role for manipulation_return_seconds while its joint targets go back to default_joint_positions along a smoothstep path (a_man ignored); the new leg then keeps the joint targets it had when it took the role for manipulation_hold_seconds (a_man ignored) before a_man drives it",

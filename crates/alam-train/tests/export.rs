@@ -93,6 +93,12 @@ fn check(run: &RunDir) {
     }
     assert_eq!(meta["hip_positions_base_m"].as_array().map(|a| a.len()), Some(4));
     assert_eq!(meta["max_reach_m"].as_array().map(|a| a.len()), Some(4));
+    // The rules a loop needs beyond the terms (scripts/sim2sim_mujoco.py is written from them).
+    for rule in
+        ["joint_targets", "fall", "leg_selection_rule", "leg_hand_over", "step_order", "base_command_from_action"]
+    {
+        assert!(meta[rule].as_str().is_some_and(|s| s.len() > 30), "{rule}: no sentence");
+    }
     // What a deployer needs to hand the manipulation role from leg to leg, as deployed.
     let deployed = p.config.deployed_task();
     assert_eq!(meta["manipulation_hold_seconds"].as_f64(), Some(deployed.manipulation_hold_seconds as f64));
