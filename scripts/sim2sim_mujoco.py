@@ -31,6 +31,9 @@ Experiments (`--experiment`, comma-separated), as `alam eval` runs them on nomin
   tracking    §4.3: goals x, y in [−5, 5] m, z in [0.2, 0.5] m; the error is the mean
               foot–goal distance over the window after the settling time.
   shuttle     §4.4.1: touch goals 2 m ahead and behind alternately, 10 touches.
+The scripted leg of the locomotion experiment is a training device, not part of a deployment,
+so its settings are not in policy.json: they are alam's defaults (SCRIPTED_LEG below) and its
+inverse kinematics uses the Go1's link lengths (0.213 m) and thigh offset (0.08 m).
 With --goals-from RESULTS.json (alam's own eval of the same run) tracking uses exactly alam's
 goals; otherwise it draws its own from the same distribution.
 
@@ -96,9 +99,11 @@ def urdf_spec(path, policy):
     return spec
 
 
-def mjcf_spec(path, policy):
+def mjcf_spec(path, policy, joint_dynamics=True):
     """Menagerie's Go1 (its joint damping, armature, friction loss, collision shapes) with
-    policy.json's PD gains, no meshes, and a floor."""
+    policy.json's PD gains, no meshes, and a floor; without `joint_dynamics` the joints' damping,
+    armature and friction loss are zeroed (as alam's URDF has them), to tell their share of a
+    gap from the shapes' and contacts'."""
     text = open(path).read()
     text = re.sub(r"<mesh [^>]*/>", "", text)
     text = re.sub(r'<geom class="visual"[^>]*/>', "", text)
@@ -107,6 +112,9 @@ def mjcf_spec(path, policy):
     floor = spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], name="floor")
     floor.friction = [FRICTION, 0.005, 0.0001]
     kp, kd = policy["pd_gains"]["kp"], policy["pd_gains"]["kd"]
+    if not joint_dynamics:
+        for j in spec.joints:
+            j.damping, j.armature, j.frictionloss = [0.0, 0.0, 0.0], 0.0, 0.0
     for a in spec.actuators:
         forcerange = list(a.forcerange)
         a.set_to_position(kp=kp, kv=kd)
@@ -118,12 +126,12 @@ def mjcf_spec(path, policy):
 class Robot:
     """The compiled model and the indices the observations and the fall rule need."""
 
-    def __init__(self, kind, path, policy):
-        spec = urdf_spec(path, policy) if kind == "urdf" else mjcf_spec(path, policy)
+    def __init__(self, kind, path, policy, joint_dynamics=True):
+        spec = urdf_spec(path, policy) if kind == "urdf" else mjcf_spec(path, policy, joint_dynamics)
         spec.option.timestep = policy["sim_dt"]
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         self.model = m = spec.compile()
-        self.kind, self.path = kind, path
+        self.kind, self.path, self.joint_dynamics = kind, path, joint_dynamics
         body = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
         joint = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
         names = policy["joint_names"]
@@ -163,7 +171,8 @@ class Robot:
         self.soft_limits = np.stack([mid - half, mid + half], axis=1)
 
     def describe(self):
-        return {"kind": self.kind, "path": self.path, "engine": f"mujoco {mujoco.__version__}",
+        return {"kind": self.kind if self.joint_dynamics else f"{self.kind} without joint damping, armature, friction loss",
+                "path": self.path, "engine": f"mujoco {mujoco.__version__}",
                 "timestep_s": float(self.model.opt.timestep), "integrator": "implicitfast"}
 
 
@@ -710,6 +719,8 @@ def main():
     ap.add_argument("--model", choices=["urdf", "mjcf"], default="urdf")
     ap.add_argument("--urdf", default=os.path.join(os.path.dirname(__file__), "..", "assets", "go1.urdf"))
     ap.add_argument("--mjcf", help="MuJoCo Menagerie's unitree_go1/go1.xml (with --model mjcf)")
+    ap.add_argument("--no-joint-dynamics", action="store_true",
+                    help="with --model mjcf: zero the joints' damping, armature and friction loss")
     ap.add_argument("--experiment", default="locomotion,tracking,shuttle")
     ap.add_argument("--goals-from", help="alam's results.json of the same run: its tracking goals")
     ap.add_argument("--tracking-goals", type=int, default=2000)
@@ -734,7 +745,9 @@ def main():
     pol = Policies(args.export)
     if pol.manip is None and set(experiments) - {"locomotion"}:
         raise SystemExit(f"{args.export}: no manipulation policy; run --experiment locomotion")
-    robot = Robot(args.model, path, pol.json)
+    if args.no_joint_dynamics and args.model != "mjcf":
+        raise SystemExit("--no-joint-dynamics: only with --model mjcf (alam's URDF has none)")
+    robot = Robot(args.model, path, pol.json, joint_dynamics=not args.no_joint_dynamics)
     rng = np.random.default_rng(args.seed)
     sim = robot.describe()
     results = {
