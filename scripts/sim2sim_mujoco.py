@@ -512,8 +512,13 @@ class Pedipulation:
         self.legs = [Leg(p, l) for l in range(4)]
         self.hold, self.back = p["manipulation_hold_seconds"], p["manipulation_return_seconds"]
         self.hysteresis, self.limit = p["leg_hysteresis_m"], p.get("manipulation_command_limit", 0.0)
-        if p.get("leg_selection") != "nearest":
-            raise SystemExit(f"policy.json: leg_selection {p.get('leg_selection')!r}: only 'nearest' is written here")
+        selection = p.get("leg_selection")
+        if selection == "nearest":
+            self.fixed_leg = None
+        elif isinstance(selection, dict) and selection.get("fixed") in LEGS:
+            self.fixed_leg = LEGS.index(selection["fixed"])  # the Pedipulate baseline
+        else:
+            raise SystemExit(f"policy.json: leg_selection {selection!r}: expected 'nearest' or {{'fixed': LEG}}")
         if p.get("command_slew_seconds", 0.0) > 0 or p.get("observed_goal_max_distance_m", 0.0) > 0:
             raise SystemExit("policy.json: command_slew_seconds / observed_goal_max_distance_m > 0 are not written here")
         n = len(goals)
@@ -541,6 +546,9 @@ class Pedipulation:
         return e.R.T @ (self.goal[i] - e.base_pos)
 
     def select(self, i):
+        if self.fixed_leg is not None:
+            self.selected[i] = self.fixed_leg
+            return self.fixed_leg
         g = self.goal_base(i)
         dist = [np.linalg.norm(self.legs[l].hip - g) for l in range(4)]
         nearest = int(np.argmin(dist))

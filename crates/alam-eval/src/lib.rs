@@ -104,7 +104,7 @@ pub struct Results {
     /// The policy evaluated.
     pub policy: String,
     /// The engine and robot model that measured it where that is not alam's own rapier world
-    /// (`scripts/sim2sim_mujoco.py` writes one: e.g. "mujoco 4.2.0, assets/go1.urdf").
+    /// (`scripts/sim2sim_mujoco.py` writes one: e.g. "mujoco 4.2.0, urdf: go1.urdf").
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub simulator: Option<String>,
     /// The settings.
