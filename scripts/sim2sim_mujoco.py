@@ -259,6 +259,7 @@ class Policies:
         self.loco_terms = p["locomotion"]["observation"]["terms"]
         self.manip_terms = p["manipulation"]["observation"]["terms"] if self.manip else None
         self.history_length = p["locomotion"]["history_length"]
+        self.dt = p["decimation"] * p["sim_dt"]  # the policy step, s
         self.loco_size = sum(t["size"] for t in self.loco_terms)
         self.check_test_vectors()
 
@@ -404,7 +405,7 @@ def by_heading(eps, k):
 def run_locomotion(robot, pol, args, rng):
     """Stage 1's eval: the locomotion policy alone, three legs (scripted leg) and four."""
     p = pol.json
-    dt = p["decimation"] * p["sim_dt"]
+    dt = pol.dt
     steps, settle = round(args.seconds / dt), round(1.0 / dt) - 1
     ranges = p["command_ranges"]
     alpha = p["action_scale"]
@@ -507,7 +508,7 @@ class Pedipulation:
     def __init__(self, robot, pol, goals):
         p = pol.json
         self.robot, self.pol, self.p = robot, pol, p
-        self.dt = p["decimation"] * p["sim_dt"]
+        self.dt = pol.dt
         self.alpha = p["action_scale"]
         self.legs = [Leg(p, l) for l in range(4)]
         self.hold, self.back = p["manipulation_hold_seconds"], p["manipulation_return_seconds"]
@@ -659,7 +660,7 @@ def tracking_goals(args, rng):
 def run_tracking(robot, pol, args, rng):
     """§4.3: the mean foot–goal distance over [14, 15] s after the start, per goal."""
     goals = tracking_goals(args, rng)
-    dt = pol.json["decimation"] * pol.json["sim_dt"]
+    dt = pol.dt
     window_start, steps = round(14.0 / dt), round(15.0 / dt)
     trials = []
     for first in range(0, len(goals), args.batch):
@@ -700,7 +701,7 @@ def run_tracking(robot, pol, args, rng):
 def run_shuttle(robot, pol, args):
     """§4.4.1: 10 touches of goals 2 m ahead and behind, 0.25 m up; touch within 5 cm; 120 s."""
     goals = [[2.0 if k % 2 == 0 else -2.0, 0.0, 0.25] for k in range(10)]
-    dt = pol.json["decimation"] * pol.json["sim_dt"]
+    dt = pol.dt
     sim = Pedipulation(robot, pol, [goals[0]])
     touches, fell = [], False
     for step in range(round(120.0 / dt)):

@@ -189,13 +189,12 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
         cfg.seed = seed;
     }
     let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;
-    // How to resume this run: its own --stage and --from where it was given them.
-    let resume_hint = match &only {
-        Some((stage, from)) if *from != a.out => {
-            format!(" --stage {} --from {}", stage.name(), from.display())
-        }
-        Some((stage, _)) => format!(" --stage {}", stage.name()),
-        None => String::new(),
+    // How to resume this run: the --stage and --from it was given (a later stage needs --from
+    // even where it names --out itself).
+    let resume_hint = match (&only, &a.from) {
+        (Some((stage, _)), Some(from)) => format!(" --stage {} --from {}", stage.name(), from.display()),
+        (Some((stage, _)), None) => format!(" --stage {}", stage.name()),
+        (None, _) => String::new(),
     };
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
