@@ -32,6 +32,24 @@ pub struct ScriptedLegConfig {
     /// policy wherever it is and another leg, drawn uniformly, holds its stance then moves:
     /// what stage 3's nearest-hip selection does when its goal changes quadrant (§3.3).
     pub switch_seconds: [f32; 2],
+    /// How goals spread over the reach sphere: "volume" (uniform in the ball) or "radius"
+    /// (a uniform direction at a distance from the hip uniform in [0, reach]: as many goals
+    /// with the leg folded up beside the hip as stretched out, where stage 3 holds it).
+    pub uniform_in: GoalSpread,
+    /// Seconds the foot holds each goal before it moves to the next, drawn uniformly
+    /// ([0, 0]: moves on at once; stage 3 holds its goals for seconds).
+    pub dwell_seconds: [f32; 2],
+}
+
+/// How the scripted leg's goals spread over its reach sphere.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GoalSpread {
+    /// Uniform in the ball's volume.
+    #[default]
+    Volume,
+    /// Uniform direction, distance from the hip uniform in [0, reach].
+    Radius,
 }
 
 impl Default for ScriptedLegConfig {
@@ -43,6 +61,8 @@ impl Default for ScriptedLegConfig {
             hold_seconds: [0.5, 2.0],
             own_quadrant: false,
             switch_seconds: [0.0, 0.0],
+            uniform_in: GoalSpread::Volume,
+            dwell_seconds: [0.0, 0.0],
         }
     }
 }
@@ -59,6 +79,7 @@ impl ScriptedLegConfig {
         };
         range("move_seconds", self.move_seconds, 0.05)?;
         range("hold_seconds", self.hold_seconds, 0.0)?;
+        range("dwell_seconds", self.dwell_seconds, 0.0)?;
         let [lo, hi] = self.switch_seconds;
         if [lo, hi] != [0.0, 0.0] && !(hi.is_finite() && (0.1..=hi).contains(&lo)) {
             return Err(format!(
@@ -109,6 +130,9 @@ pub struct ScriptedLeg {
     duration: f32,
     /// The stance hold is over: the leg has gone to its first goal.
     lifted: bool,
+    /// Seconds the foot holds `to` once there (`dwell_seconds`).
+    #[serde(default)]
+    dwell: f32,
 }
 
 impl ScriptedLeg {
@@ -122,7 +146,15 @@ impl ScriptedLeg {
         rng: &mut impl Rng,
     ) -> Self {
         let q: [f32; 3] = std::array::from_fn(|k| q[k].clamp(leg.limits[k][0], leg.limits[k][1]));
-        Self { stance: foot, from: q, to: q, elapsed: 0.0, duration: uniform(rng, cfg.hold_seconds), lifted: false }
+        Self {
+            stance: foot,
+            from: q,
+            to: q,
+            elapsed: 0.0,
+            duration: uniform(rng, cfg.hold_seconds),
+            lifted: false,
+            dwell: 0.0,
+        }
     }
 
     /// Whether the stance hold is over (the foot has left for its first goal).
@@ -142,12 +174,14 @@ impl ScriptedLeg {
         rng: &mut impl Rng,
     ) -> [f32; 3] {
         self.elapsed += dt;
-        if self.elapsed >= self.duration {
+        if self.elapsed >= self.duration + self.dwell {
             self.from = self.to;
             let goal = random_foot_goal(leg.kin, cfg, rng);
             self.to = leg.joint_goal(self.stance + (goal - self.stance) * reach_scale.clamp(0.0, 1.0));
             self.elapsed = 0.0;
             self.duration = uniform(rng, cfg.move_seconds);
+            // No draw at [0, 0], so the default's random stream is today's.
+            self.dwell = if cfg.dwell_seconds[1] > 0.0 { uniform(rng, cfg.dwell_seconds) } else { 0.0 };
             self.lifted = true;
         }
         let s = (self.elapsed / self.duration.max(1e-6)).clamp(0.0, 1.0);
@@ -163,16 +197,25 @@ fn uniform(rng: &mut impl Rng, [lo, hi]: [f32; 2]) -> f32 {
     if lo < hi { rng.random_range(lo..hi) } else { lo }
 }
 
-/// A foot goal (base frame) uniform in the leg's reach sphere, above `min_z` (and in the leg's
-/// own quadrant where `own_quadrant`).
+/// A foot goal (base frame) in the leg's reach sphere, spread as `uniform_in` says, above
+/// `min_z` (and in the leg's own quadrant where `own_quadrant`).
 pub fn random_foot_goal(kin: &LegKinematics, cfg: &ScriptedLegConfig, rng: &mut impl Rng) -> Vector3<f32> {
     let r = kin.max_reach() * cfg.reach_fraction;
     let hip = kin.hip_position();
     loop {
-        let p = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let p: Vector3<f32> =
+            Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        if p.norm() > 1.0 {
+            continue;
+        }
+        // p is uniform in the unit ball, so its direction is uniform too.
+        let p = match cfg.uniform_in {
+            GoalSpread::Volume => p,
+            GoalSpread::Radius => p * (rng.random_range(0.0..1.0) / p.norm().max(1e-6)),
+        };
         let goal = hip + p * r;
         let own = !cfg.own_quadrant || (goal.x * hip.x >= 0.0 && goal.y * hip.y >= 0.0);
-        if p.norm() <= 1.0 && goal.z >= cfg.min_z && own {
+        if goal.z >= cfg.min_z && own {
             return goal;
         }
     }

@@ -2,17 +2,22 @@
 
 use alam_robot::{LegKinematics, RobotModel};
 use alam_task::curriculum::{Curriculum, Schedule};
-use alam_task::scripted::{ScriptedLeg, ScriptedLegConfig, ScriptedLegModel};
+use alam_task::scripted::{GoalSpread, ScriptedLeg, ScriptedLegConfig, ScriptedLegModel, random_foot_goal};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 #[test]
 fn scripted_targets_stay_inside_the_soft_limits_and_change_by_a_bounded_step() {
     let model = RobotModel::go1();
-    let cfg = ScriptedLegConfig::default();
+    let spread = ScriptedLegConfig {
+        reach_fraction: 1.0,
+        uniform_in: GoalSpread::Radius,
+        dwell_seconds: [0.0, 3.0],
+        ..ScriptedLegConfig::default()
+    };
     let dt = 0.02;
     let mut rng = StdRng::seed_from_u64(7);
-    for leg in 0..4 {
+    for (cfg, leg) in [ScriptedLegConfig::default(), spread].iter().flat_map(|c| (0..4).map(move |l| (c, l))) {
         let kin = LegKinematics::new(&model, leg);
         let limits = kin.soft_limits(0.9);
         let model = ScriptedLegModel { kin: &kin, limits };
@@ -24,10 +29,10 @@ fn scripted_targets_stay_inside_the_soft_limits_and_change_by_a_bounded_step() {
             let q: [f32; 3] = std::array::from_fn(|k| rng.random_range(limits[k][0] - 0.3..limits[k][1] + 0.3));
             let foot = kin.foot_position(q);
             let scale = [0.0, 0.1, 0.5, 1.0][trial % 4];
-            let mut script = ScriptedLeg::new(q, foot, &model, &cfg, &mut rng);
+            let mut script = ScriptedLeg::new(q, foot, &model, cfg, &mut rng);
             let mut prev: Option<[f32; 3]> = None;
             for step in 0..400 {
-                let t = script.step(dt, &model, &cfg, scale, &mut rng);
+                let t = script.step(dt, &model, cfg, scale, &mut rng);
                 for k in 0..3 {
                     assert!(
                         t[k] >= limits[k][0] && t[k] <= limits[k][1],
@@ -73,6 +78,56 @@ fn the_foot_holds_its_stance_before_it_moves_and_a_zero_reach_keeps_it_there() {
     for _ in 0..300 {
         let t = still.step(0.02, &leg, &cfg, 0.0, &mut rng);
         assert!((0..3).all(|k| (t[k] - q[k]).abs() < 1e-3), "{t:?} vs {q:?}");
+    }
+}
+
+#[test]
+fn the_foot_dwells_at_each_goal_for_dwell_seconds() {
+    let model = RobotModel::go1();
+    let kin = LegKinematics::new(&model, 2);
+    let leg = ScriptedLegModel { kin: &kin, limits: kin.soft_limits(0.9) };
+    let cfg = ScriptedLegConfig {
+        hold_seconds: [0.0, 0.0],
+        move_seconds: [0.5, 0.5],
+        dwell_seconds: [1.0, 1.0],
+        ..ScriptedLegConfig::default()
+    };
+    let q = [0.0, 0.8, -1.5];
+    let mut rng = StdRng::seed_from_u64(4);
+    let mut script = ScriptedLeg::new(q, kin.foot_position(q), &leg, &cfg, &mut rng);
+    // Step k (from 1) has run (k − 1) × 20 ms of its move: 0.5 s to the goal by step 26, then
+    // held for 1 s, a new goal at step 76.
+    let targets: Vec<[f32; 3]> = (0..110).map(|_| script.step(0.02, &leg, &cfg, 1.0, &mut rng)).collect();
+    let goal = targets[26];
+    assert!((0..3).any(|k| (goal[k] - q[k]).abs() > 0.05), "it moved to a goal: {goal:?}");
+    for (k, t) in targets.iter().enumerate().take(75).skip(26) {
+        assert_eq!(*t, goal, "step {}: held at the goal", k + 1);
+    }
+    let later = targets[109];
+    assert!((0..3).any(|k| (later[k] - goal[k]).abs() > 0.01), "then on to the next: {later:?}");
+    let bad = ScriptedLegConfig { dwell_seconds: [2.0, 1.0], ..cfg };
+    assert!(bad.validate().unwrap_err().contains("scripted_leg.dwell_seconds"));
+}
+
+#[test]
+fn a_radius_spread_folds_the_leg_beside_the_hip_as_often_as_it_stretches_it() {
+    let model = RobotModel::go1();
+    let mut rng = StdRng::seed_from_u64(5);
+    for leg in 0..4 {
+        let kin = LegKinematics::new(&model, leg);
+        let (hip, reach) = (kin.hip_position(), kin.max_reach());
+        let share_near = |cfg: &ScriptedLegConfig, rng: &mut StdRng| {
+            let n = 4000;
+            let near = (0..n).filter(|_| (random_foot_goal(&kin, cfg, rng) - hip).norm() < 0.25 * reach).count();
+            near as f32 / n as f32
+        };
+        let full = ScriptedLegConfig { reach_fraction: 1.0, own_quadrant: true, ..ScriptedLegConfig::default() };
+        let volume = share_near(&full, &mut rng);
+        let radius = share_near(&ScriptedLegConfig { uniform_in: GoalSpread::Radius, ..full }, &mut rng);
+        // Uniform in the ball: 0.25³ ≈ 1.6 % within a quarter of the reach; in radius 25 %,
+        // more once min_z and the quadrant have turned away goals, most of them far ones.
+        assert!(volume < 0.05, "leg {leg}: volume {volume}");
+        assert!((0.25..0.5).contains(&radius), "leg {leg}: radius {radius}");
     }
 }
 

@@ -48,6 +48,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.scripted_leg.reach_fraction", UnitOpen),
     ("task.scripted_leg.min_z", Finite),
     ("task.scripted_leg.hold_seconds", RangeNonNegative),
+    ("task.scripted_leg.dwell_seconds", RangeNonNegative),
     ("task.scripted_leg.switch_seconds", RangePositive),
     ("task.curriculum.reach_ramp", RangeProbability),
     ("task.curriculum.reach_start", Probability),
