@@ -188,6 +188,12 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
         anyhow::ensure!(seed == cfg.seed, "--seed {seed}: the run was trained with seed {}", cfg.seed);
         cfg.seed = seed;
     }
+    // The earlier stages' final checkpoints come along, so this folder alone is a whole run.
+    if let Some((stage, from)) = &only
+        && std::fs::canonicalize(from).ok() != std::fs::canonicalize(&a.out).ok()
+    {
+        run.adopt_earlier(&RunDir::new(from.clone()), *stage).map_err(|e| anyhow::anyhow!("--from {e}"))?;
+    }
     let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;
     // How to resume this run: the --stage and --from it was given (a later stage needs --from
     // even where it names --out itself).

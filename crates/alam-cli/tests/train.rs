@@ -318,13 +318,35 @@ fn a_finished_run_is_not_overwritten_and_bad_checkpoints_are_clean_errors() {
     // --force starts over.
     ok(&alam(&["train", "--config", &smoke, "--out", out, "--force"]));
     assert!(out_dir.join("manipulation/final").is_dir());
-    // A run of one stage on another's is resumed with its --stage and --from, never as a
-    // whole run (that would train stage 1 from scratch in its folder).
+    // A run of one stage on another's takes the earlier stages' final checkpoints along: it
+    // is a whole run (eval reads it alone; a whole-run resume finds every stage finished).
     let next_dir = next.to_str().unwrap();
     ok(&alam(&["train", "--config", &smoke, "--out", next_dir, "--stage", "manipulation", "--from", out]));
+    for stage in ["locomotion", "adaptation"] {
+        let file = |run: &Path| std::fs::read(run.join(stage).join("final/state.json")).unwrap();
+        assert_eq!(file(&next), file(&out_dir), "{stage}'s final checkpoint copied");
+    }
+    ok(&alam(&["train", "--out", next_dir, "--resume"]));
+    let (eval_cfg, next_eval) = (repo("configs/eval_smoke.toml"), dir.join("next-eval"));
+    ok(&alam(&[
+        "eval",
+        "--run",
+        next_dir,
+        "--config",
+        &eval_cfg,
+        "--experiment",
+        "stand",
+        "--out",
+        next_eval.to_str().unwrap(),
+    ]));
+    ok(&alam(&["train", "--out", next_dir, "--resume", "--stage", "manipulation", "--from", out]));
+    // One without them (trained before they came along) is never resumed as a whole run: that
+    // would train stage 1 from scratch in its folder.
+    for stage in ["locomotion", "adaptation"] {
+        std::fs::remove_dir_all(next.join(stage)).unwrap();
+    }
     assert_clean_error(&alam(&["train", "--out", next_dir, "--resume"]), "resume it with --stage manipulation --from");
     assert!(!next.join("locomotion").exists(), "a refused resume starts no stage");
-    ok(&alam(&["train", "--out", next_dir, "--resume", "--stage", "manipulation", "--from", out]));
 }
 
 /// Spawns `alam train --config config --out out_dir` and reads its stderr up to the first line

@@ -198,6 +198,31 @@ impl RunDir {
         }
     }
 
+    /// Copies into this run the final checkpoints of the stages before `stage` that `from`
+    /// holds and this run lacks, so a run trained with `--stage S --from DIR` holds every
+    /// stage (eval, play, export and a whole-run resume read it alone). Each through a
+    /// temporary folder and a rename.
+    pub fn adopt_earlier(&self, from: &RunDir, stage: Stage) -> Result<(), String> {
+        for &s in stage.earlier() {
+            let (src, dst) = (from.require_final(s)?, self.final_checkpoint(s));
+            if dst.is_dir() {
+                continue;
+            }
+            let tmp = self.stage_dir(s).join("final.partial");
+            let copy = || -> std::io::Result<()> {
+                let _ = std::fs::remove_dir_all(&tmp);
+                std::fs::create_dir_all(&tmp)?;
+                for e in std::fs::read_dir(&src)? {
+                    let e = e?;
+                    std::fs::copy(e.path(), tmp.join(e.file_name()))?;
+                }
+                std::fs::rename(&tmp, &dst)
+            };
+            copy().map_err(|e| format!("copying {} to {}: {e}", src.display(), dst.display()))?;
+        }
+        Ok(())
+    }
+
     /// Checks the folder holds the final checkpoints every stage before `stage` leaves.
     pub fn require_earlier(&self, stage: Stage) -> Result<(), String> {
         stage.earlier().iter().try_for_each(|&s| self.require_final(s).map(drop))
