@@ -333,6 +333,8 @@ class Leg:
     def __init__(self, policy, l):
         self.hip = np.array(policy["hip_positions_base_m"][l])
         self.reach = policy["max_reach_m"][l]
+        # The projected goal's sphere (exports before it was a key: the straight-leg reach).
+        self.sphere = policy.get("reach_sphere_radius_m", policy["max_reach_m"])[l]
         self.d = 0.08 if l % 2 == 1 else -0.08  # thigh offset, + left
         self.l1 = self.l2 = 0.213
 
@@ -608,7 +610,7 @@ class Pedipulation:
             g = self.goal_base(i)
             leg = self.legs[l]
             d = g - leg.hip
-            gp = g if np.linalg.norm(d) <= leg.reach else leg.hip + d * (leg.reach / np.linalg.norm(d))
+            gp = g if np.linalg.norm(d) <= leg.sphere else leg.hip + d * (leg.sphere / np.linalg.norm(d))
             v = proprioception(e, robot.q_default)
             v.update(goal_base=g, projected_goal_base=gp, leg_state=ell, manipulation_foot_base=e.feet_base[l],
                      last_action=self.last_mc[i])

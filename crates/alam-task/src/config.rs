@@ -49,6 +49,10 @@ pub struct TaskConfig {
     /// scripted leg does (`scripted_leg.hold_seconds`); 0: a_man moves it from the first step,
     /// as the paper.
     pub manipulation_hold_seconds: f32,
+    /// Manipulation task: the reachability sphere's radius (§3.3), whose surface holds the
+    /// projected goal Ĝ_B of a goal out of reach, as a fraction of the leg's straight-leg
+    /// reach; 1: the paper's (the joint limits stop the foot short of it).
+    pub reach_sphere_fraction: f32,
     /// Manipulation task: when the leg selection picks another leg, the leg losing the role
     /// first goes back to its stance (the default pose's joints, along a smooth path) over this
     /// many seconds, still the manipulation leg; only then does the new leg take the role.
@@ -107,6 +111,7 @@ impl Default for TaskConfig {
             command_slew_seconds: 0.0,
             manipulation_command_limit: 0.0,
             manipulation_hold_seconds: 0.0,
+            reach_sphere_fraction: 1.0,
             manipulation_return_seconds: 0.0,
             observed_goal_max_distance: 0.0,
             scripted_leg: ScriptedLegConfig::default(),
@@ -147,6 +152,9 @@ impl TaskConfig {
         non_negative("command_slew_seconds", self.command_slew_seconds)?;
         non_negative("manipulation_command_limit", self.manipulation_command_limit)?;
         non_negative("manipulation_hold_seconds", self.manipulation_hold_seconds)?;
+        if !(self.reach_sphere_fraction > 0.0 && self.reach_sphere_fraction <= 1.0) {
+            return Err(format!("reach_sphere_fraction must be in (0, 1], got {}", self.reach_sphere_fraction));
+        }
         non_negative("manipulation_return_seconds", self.manipulation_return_seconds)?;
         non_negative("observed_goal_max_distance", self.observed_goal_max_distance)?;
         pos("goals.max_distance", self.goals.max_distance)?;

@@ -298,6 +298,7 @@ impl Scored<NUM_JOINTS> for LocomotionEpisode {
         &mut self,
         _: &RobotState,
         _: &[LegKinematics; NUM_LEGS],
+        _: &TaskConfig,
     ) -> (&mut History<NUM_JOINTS>, [f32; 3], LegStates, Option<GoalInput>) {
         (&mut self.history, self.command, self.legs, None)
     }

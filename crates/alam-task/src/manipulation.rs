@@ -214,7 +214,8 @@ impl ManipulationTask {
 
     /// Env `i`'s goal in its base frame G_B and the projected goal Ĝ_B.
     pub fn goal_base(&self, i: usize) -> (Vector3<f32>, Vector3<f32>) {
-        goal_in_base(&self.core.envs[i], self.core.sim.state(i), &self.core.kinematics)
+        let c = &self.core;
+        goal_in_base(&c.envs[i], c.sim.state(i), &c.kinematics, c.cfg.reach_sphere_fraction)
     }
 
     /// Writes every env's observation (`num_envs × layout.size()`).
@@ -226,7 +227,7 @@ impl ManipulationTask {
         sim.install(|| {
             envs.par_iter_mut().zip(obs.par_chunks_mut(d)).enumerate().for_each(|(i, (e, o))| {
                 let s = sim.state(i);
-                let (g, gp) = goal_in_base(e, s, kinematics);
+                let (g, gp) = goal_in_base(e, s, kinematics, cfg.reach_sphere_fraction);
                 let mut w = ObsWriter::new(layout, o, cfg.obs_noise);
                 write_proprioception(&mut w, s, q_init, &mut e.rng);
                 let mut none = || 0.0;
@@ -331,8 +332,9 @@ impl Scored<MANIPULATION_ACTIONS> for ManipulationEpisode {
         &mut self,
         s: &RobotState,
         kin: &[LegKinematics; NUM_LEGS],
+        cfg: &TaskConfig,
     ) -> (&mut History<MANIPULATION_ACTIONS>, [f32; 3], LegStates, Option<GoalInput>) {
-        let (goal, projected) = goal_in_base(self, s, kin);
+        let (goal, projected) = goal_in_base(self, s, kin, cfg.reach_sphere_fraction);
         let foot = s.foot_pos_base[self.manipulation_leg];
         let prev_distance = self.goal_distance;
         (&mut self.history, self.command, self.legs, Some(GoalInput { goal, projected, foot, prev_distance }))
@@ -365,10 +367,11 @@ fn goal_in_base(
     e: &ManipulationEpisode,
     s: &RobotState,
     kin: &[LegKinematics; NUM_LEGS],
+    reach_sphere_fraction: f32,
 ) -> (Vector3<f32>, Vector3<f32>) {
     let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
     let k = &kin[e.manipulation_leg];
-    let sphere = ReachSphere { center: k.hip_position(), radius: k.max_reach() };
+    let sphere = ReachSphere { center: k.hip_position(), radius: k.max_reach() * reach_sphere_fraction };
     (g, sphere.projected_goal(g))
 }
 

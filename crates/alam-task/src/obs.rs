@@ -238,7 +238,7 @@ impl ObsLayout {
     pub fn manipulation() -> Self {
         let mut terms = proprioception();
         terms.push(term("goal_base", 3, 1.0, 0.0, Mirror::Vector, "G_B: the goal minus the trunk origin, in the trunk frame, m; its horizontal part capped at observed_goal_max_distance_m where that is > 0 (direction and height kept)"));
-        terms.push(term("projected_goal_base", 3, 1.0, 0.0, Mirror::Vector, "Ĝ_B: the true G_B (uncapped) projected onto the manipulation leg's reach sphere, the point of the sphere about its hip (hip_positions_base) of radius max_reach_m nearest G_B, or G_B itself inside it, trunk frame, m"));
+        terms.push(term("projected_goal_base", 3, 1.0, 0.0, Mirror::Vector, "Ĝ_B: the true G_B (uncapped) projected onto the manipulation leg's reach sphere, the point of the sphere about its hip (hip_positions_base) of radius reach_sphere_radius_m nearest G_B, or G_B itself inside it, trunk frame, m"));
         terms.push(term("leg_state", 4, 1.0, 0.0, Mirror::PerLeg, LEG_STATE));
         terms.push(term(
             "manipulation_foot_base",

@@ -229,6 +229,7 @@ pub(crate) trait Scored<const A: usize>: Send {
         &mut self,
         s: &RobotState,
         kin: &[LegKinematics; NUM_LEGS],
+        cfg: &TaskConfig,
     ) -> (&mut History<A>, [f32; 3], LegStates, Option<GoalInput>);
     /// Task bookkeeping after a scored step (command and goal timers, leg selection).
     fn after_step(&mut self, s: &RobotState, cfg: &TaskConfig, kin: &[LegKinematics; NUM_LEGS], dt: f32);
@@ -276,7 +277,7 @@ pub(crate) fn score_envs<const A: usize, E: Scored<A>>(
                     return;
                 }
                 let manipulation_foot_lifted = e.manipulation_foot_lifted();
-                let (history, command, legs, goal) = e.parts(s, kin);
+                let (history, command, legs, goal) = e.parts(s, kin, cfg);
                 *manip = legs.iter().position(|&l| !l);
                 if let Some(g) = &goal {
                     *dist = (g.goal - g.foot).norm();

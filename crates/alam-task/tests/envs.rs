@@ -346,6 +346,16 @@ fn the_manipulation_task_selects_the_nearest_leg_and_observes_the_projected_goal
     let kin = LegKinematics::new(&RobotModel::go1(), 3);
     assert!(((gp - kin.hip_position()).norm() - kin.max_reach()).abs() < 1e-4);
     assert!((g - gp).norm() > 1.0);
+    // A smaller sphere (reach_sphere_fraction) puts Ĝ_B on its surface, in the same direction.
+    let cfg = TaskConfig { reach_sphere_fraction: 0.8, ..quiet_config() };
+    let mut small = ManipulationTask::new(model(), cfg, 1, 4, Some(1)).unwrap();
+    small.set_goal(0, Vector3::new(-2.0, 0.8, 0.2));
+    let (g8, gp8) = small.goal_base(0);
+    assert_eq!(g8, g);
+    assert!(((gp8 - kin.hip_position()).norm() - 0.8 * kin.max_reach()).abs() < 1e-4);
+    assert!((gp8 - kin.hip_position()).normalize().dot(&(gp - kin.hip_position()).normalize()) > 0.9999);
+    let bad = TaskConfig { reach_sphere_fraction: 1.5, ..quiet_config() };
+    assert!(bad.validate().unwrap_err().contains("reach_sphere_fraction"));
     let mut obs = vec![0.0; 2 * d];
     task.observe(&mut obs);
     let layout = task.layout().clone();

@@ -18,6 +18,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.command_slew_seconds", NonNegative),
     ("task.manipulation_command_limit", NonNegative),
     ("task.manipulation_hold_seconds", NonNegative),
+    ("task.reach_sphere_fraction", UnitOpen),
     ("task.manipulation_return_seconds", NonNegative),
     ("task.observed_goal_max_distance", NonNegative),
     ("task.negative_reward_sigma", NonNegative),

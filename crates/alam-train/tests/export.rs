@@ -93,6 +93,7 @@ fn check(run: &RunDir) {
     }
     assert_eq!(meta["hip_positions_base_m"].as_array().map(|a| a.len()), Some(4));
     assert_eq!(meta["max_reach_m"].as_array().map(|a| a.len()), Some(4));
+    assert_eq!(meta["reach_sphere_radius_m"], meta["max_reach_m"], "the paper's sphere by default");
     // The rules a loop needs beyond the terms (scripts/sim2sim_mujoco.py is written from them).
     for rule in
         ["joint_targets", "fall", "leg_selection_rule", "leg_hand_over", "step_order", "base_command_from_action"]
