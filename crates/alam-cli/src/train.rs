@@ -188,10 +188,9 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
         anyhow::ensure!(seed == cfg.seed, "--seed {seed}: the run was trained with seed {}", cfg.seed);
         cfg.seed = seed;
     }
-    // The earlier stages' final checkpoints come along, so this folder alone is a whole run.
-    if let Some((stage, from)) = &only
-        && std::fs::canonicalize(from).ok() != std::fs::canonicalize(&a.out).ok()
-    {
+    // The earlier stages' final checkpoints come along, so this folder alone is a whole run
+    // (nothing to copy where --from is --out).
+    if let Some((stage, from)) = &only {
         run.adopt_earlier(&RunDir::new(from.clone()), *stage).map_err(|e| anyhow::anyhow!("--from {e}"))?;
     }
     let stop = crate::stop_on_ctrl_c("finishing this iteration, then saving a checkpoint")?;

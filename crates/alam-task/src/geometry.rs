@@ -1,7 +1,7 @@
 //! Balance geometry of the paper: centroid of feet, gravitational moment, locomotion feet
 //! polygon, the reachability sphere and its projected goal (§3.2.1, §3.2.2, §3.3).
 
-use alam_robot::NUM_LEGS;
+use alam_robot::{LegKinematics, NUM_LEGS};
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// Leg states ℓ (Table 1): `true` for a locomotion leg, `false` for the manipulation leg.
@@ -138,6 +138,12 @@ pub struct ReachSphere {
 }
 
 impl ReachSphere {
+    /// Leg `kin`'s sphere: about its hip, `fraction` of its straight-leg reach
+    /// (`task.reach_sphere_fraction`; 1 is the paper's).
+    pub fn of_leg(kin: &LegKinematics, fraction: f32) -> Self {
+        Self { center: kin.hip_position(), radius: kin.max_reach() * fraction }
+    }
+
     /// The projected goal Ĝ_B: the goal itself inside the sphere, else the point where the
     /// hip→goal ray leaves the sphere.
     pub fn projected_goal(&self, goal: Vector3<f32>) -> Vector3<f32> {

@@ -370,9 +370,7 @@ fn goal_in_base(
     reach_sphere_fraction: f32,
 ) -> (Vector3<f32>, Vector3<f32>) {
     let g = s.base_orientation.inverse() * (e.goal_world - s.base_position);
-    let k = &kin[e.manipulation_leg];
-    let sphere = ReachSphere { center: k.hip_position(), radius: k.max_reach() * reach_sphere_fraction };
-    (g, sphere.projected_goal(g))
+    (g, ReachSphere::of_leg(&kin[e.manipulation_leg], reach_sphere_fraction).projected_goal(g))
 }
 
 /// G_B as the policy observes it: its horizontal part capped at `max_distance` m (0: as it is).

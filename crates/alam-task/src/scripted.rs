@@ -180,8 +180,8 @@ impl ScriptedLeg {
             self.to = leg.joint_goal(self.stance + (goal - self.stance) * reach_scale.clamp(0.0, 1.0));
             self.elapsed = 0.0;
             self.duration = uniform(rng, cfg.move_seconds);
-            // No draw at [0, 0], so the default's random stream is today's.
-            self.dwell = if cfg.dwell_seconds[1] > 0.0 { uniform(rng, cfg.dwell_seconds) } else { 0.0 };
+            // `uniform` draws nothing at [0, 0], so the default's random stream is today's.
+            self.dwell = uniform(rng, cfg.dwell_seconds);
             self.lifted = true;
         }
         let s = (self.elapsed / self.duration.max(1e-6)).clamp(0.0, 1.0);

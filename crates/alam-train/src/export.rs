@@ -11,6 +11,7 @@ use crate::onnx::{Dim, Graph};
 use alam_ppo::student::Student;
 use alam_ppo::{CheckpointError, Runner, Transition, VecEnv};
 use alam_robot::{LEG_NAMES, LegKinematics, NUM_JOINTS, RobotModel, default_joint_pose, joint_name};
+use alam_task::geometry::ReachSphere;
 use alam_task::{LocomotionTask, MANIPULATION_ACTIONS, ObsLayout};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::Tensor;
@@ -236,7 +237,6 @@ pub fn export_run(
     let mut manip_actions = vec![0.0; MANIPULATION_ACTIONS];
     mean_actions(&p.manipulation, &manip_obs, &mut manip_actions);
     let task = &p.config.deployed_task();
-    let max_reach: Vec<f32> = (0..4).map(|l| LegKinematics::new(model, l).max_reach()).collect();
     let mut json = json!({
         "format": "alam-policy-1",
         "control_rate_hz": 1.0 / task.policy_dt(),
@@ -247,7 +247,7 @@ pub fn export_run(
         "joint_names": (0..NUM_JOINTS).map(joint_name).collect::<Vec<_>>(),
         "leg_order": LEG_NAMES,
         "hip_positions_base_m": (0..4).map(|l| { let h = LegKinematics::new(model, l).hip_position(); [h.x, h.y, h.z] }).collect::<Vec<_>>(),
-        "max_reach_m": max_reach,
+        "max_reach_m": (0..4).map(|l| LegKinematics::new(model, l).max_reach()).collect::<Vec<_>>(),
         "default_joint_positions": default_joint_pose(),
         "joint_targets": "q_target = default_joint_positions + action_scale × actions for the locomotion legs (leg_state 1); the manipulation leg's three joints: action_scale × a_man + q_man, q_man its joint positions when the manipulation policy observed them (§3.1.1); PD torques kp·(q_target − q) − kd·q̇, clipped to each joint's effort limit (URDF), every sim_dt, targets held for decimation sim steps",
         "fall": format!("an episode ends as a fall when |roll| or |pitch| of the trunk exceeds {} rad{}{}", task.sim.fall_tilt, if task.sim.fall_on_trunk_contact { ", or the trunk touches the ground" } else { "" }, if task.sim.fall_on_thigh_contact { ", or a thigh does" } else { "" }),
@@ -293,7 +293,8 @@ pub fn export_run(
         },
     });
     // Outside json! (its recursion limit): the sphere of the projected goal (§3.3).
-    json["reach_sphere_radius_m"] = json!(max_reach.iter().map(|r| r * task.reach_sphere_fraction).collect::<Vec<_>>());
+    let sphere = |l| ReachSphere::of_leg(&LegKinematics::new(model, l), task.reach_sphere_fraction).radius;
+    json["reach_sphere_radius_m"] = json!((0..4).map(sphere).collect::<Vec<_>>());
     put("policy.json", serde_json::to_string_pretty(&json).expect("serialises").as_bytes())?;
     Ok(written)
 }
