@@ -522,8 +522,9 @@ class Pedipulation:
             self.fixed_leg = LEGS.index(selection["fixed"])  # the Pedipulate baseline
         else:
             raise SystemExit(f"policy.json: leg_selection {selection!r}: expected 'nearest' or {{'fixed': LEG}}")
-        if p.get("command_slew_seconds", 0.0) > 0 or p.get("observed_goal_max_distance_m", 0.0) > 0:
-            raise SystemExit("policy.json: command_slew_seconds / observed_goal_max_distance_m > 0 are not written here")
+        if p.get("command_slew_seconds", 0.0) > 0:
+            raise SystemExit("policy.json: command_slew_seconds > 0 is not written here")
+        self.goal_cap = p.get("observed_goal_max_distance_m", 0.0)
         n = len(goals)
         self.envs = [Env(robot) for _ in range(n)]
         for e in self.envs:
@@ -547,6 +548,14 @@ class Pedipulation:
     def goal_base(self, i):
         e = self.envs[i]
         return e.R.T @ (self.goal[i] - e.base_pos)
+
+    def observed_goal(self, g):
+        """G_B as observed: its horizontal part capped at observed_goal_max_distance_m (> 0)."""
+        h = math.hypot(g[0], g[1])
+        if self.goal_cap <= 0 or h <= self.goal_cap:
+            return g
+        k = self.goal_cap / h
+        return np.array([g[0] * k, g[1] * k, g[2]])
 
     def select(self, i):
         if self.fixed_leg is not None:
@@ -612,7 +621,7 @@ class Pedipulation:
             d = g - leg.hip
             gp = g if np.linalg.norm(d) <= leg.sphere else leg.hip + d * (leg.sphere / np.linalg.norm(d))
             v = proprioception(e, robot.q_default)
-            v.update(goal_base=g, projected_goal_base=gp, leg_state=ell, manipulation_foot_base=e.feet_base[l],
+            v.update(goal_base=self.observed_goal(g), projected_goal_base=gp, leg_state=ell, manipulation_foot_base=e.feet_base[l],
                      last_action=self.last_mc[i])
             write_obs(pol.manip_terms, v, self.mobs[i])
         a_mc = pol.act(self.mobs)

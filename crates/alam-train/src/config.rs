@@ -164,6 +164,10 @@ pub struct DeployConfig {
     /// `task.manipulation_command_limit` as deployed (the planar norm a_cmd is capped at).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub manipulation_command_limit: Option<f32>,
+    /// `task.observed_goal_max_distance` as deployed (G_B's horizontal part capped at this many
+    /// metres, so a goal beyond the training disc reads like one at its edge).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub observed_goal_max_distance: Option<f32>,
 }
 
 /// The whole training config.
@@ -268,6 +272,9 @@ impl TrainConfig {
         if let Some(l) = self.deploy.manipulation_command_limit {
             task.manipulation_command_limit = l;
         }
+        if let Some(d) = self.deploy.observed_goal_max_distance {
+            task.observed_goal_max_distance = d;
+        }
         task
     }
 
@@ -317,6 +324,9 @@ impl TrainConfig {
         }
         if let Some(t) = self.deploy.manipulation_return_seconds {
             non_negative("deploy.manipulation_return_seconds", t)?;
+        }
+        if let Some(d) = self.deploy.observed_goal_max_distance {
+            non_negative("deploy.observed_goal_max_distance", d)?;
         }
         if self.log.scene_every > 0 {
             at_least("log.scene_envs", self.log.scene_envs as u64, 1)?;
@@ -405,12 +415,14 @@ mod tests {
 
     #[test]
     fn the_deploy_section_changes_the_deployed_task_only() {
-        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\nmanipulation_command_limit = 1.2\n";
+        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\nmanipulation_command_limit = 1.2\nobserved_goal_max_distance = 2.0\n";
         let cfg = TrainConfig::from_toml(text, "t.toml").unwrap();
         assert_eq!(cfg.task.manipulation_return_seconds, 0.1, "training reads the task's value");
         assert_eq!(cfg.task.manipulation_command_limit, 0.0);
         assert_eq!(cfg.deployed_task().manipulation_return_seconds, 0.5);
         assert_eq!(cfg.deployed_task().manipulation_command_limit, 1.2);
+        assert_eq!(cfg.task.observed_goal_max_distance, 0.0);
+        assert_eq!(cfg.deployed_task().observed_goal_max_distance, 2.0);
         let again = TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap();
         assert_eq!(again, cfg, "a run folder's config.toml keeps the section");
         let bad = TrainConfig::from_toml("[deploy]\nmanipulation_return_seconds = -1.0\n", "bad.toml");

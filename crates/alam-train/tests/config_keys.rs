@@ -114,6 +114,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.tracking_curve_goals", Any),
     ("deploy.manipulation_return_seconds", NonNegative),
     ("deploy.manipulation_command_limit", NonNegative),
+    ("deploy.observed_goal_max_distance", NonNegative),
 ];
 
 #[test]

@@ -105,6 +105,7 @@ fn check(run: &RunDir) {
     assert_eq!(meta["manipulation_hold_seconds"].as_f64(), Some(deployed.manipulation_hold_seconds as f64));
     assert_eq!(meta["manipulation_return_seconds"].as_f64(), Some(deployed.manipulation_return_seconds as f64));
     assert_eq!(meta["manipulation_command_limit"].as_f64(), Some(deployed.manipulation_command_limit as f64));
+    assert_eq!(meta["observed_goal_max_distance_m"].as_f64(), Some(deployed.observed_goal_max_distance as f64));
     if let Some(t) = p.config.deploy.manipulation_return_seconds {
         assert_eq!(deployed.manipulation_return_seconds, t, "the deploy section wins over the task's");
     }
@@ -141,6 +142,7 @@ fn onnx_exports_match_alam_with_the_mlp_adaptation_module() {
     check(&trained("mlp", |c| {
         c.deploy.manipulation_return_seconds = Some(0.25);
         c.deploy.manipulation_command_limit = Some(1.25);
+        c.deploy.observed_goal_max_distance = Some(2.0);
     }));
 }
 
