@@ -170,6 +170,18 @@ pub struct DeployConfig {
     pub observed_goal_max_distance: Option<f32>,
 }
 
+impl DeployConfig {
+    /// Each key with its value and the field of `task` it overrides: the one list that
+    /// [`TrainConfig::deployed_task`] applies and [`TrainConfig::validate`] checks.
+    fn overrides<'a>(&self, task: &'a mut TaskConfig) -> [(&'static str, Option<f32>, &'a mut f32); 3] {
+        [
+            ("manipulation_return_seconds", self.manipulation_return_seconds, &mut task.manipulation_return_seconds),
+            ("manipulation_command_limit", self.manipulation_command_limit, &mut task.manipulation_command_limit),
+            ("observed_goal_max_distance", self.observed_goal_max_distance, &mut task.observed_goal_max_distance),
+        ]
+    }
+}
+
 /// The whole training config.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -266,14 +278,10 @@ impl TrainConfig {
     /// and export run).
     pub fn deployed_task(&self) -> TaskConfig {
         let mut task = self.task.clone();
-        if let Some(t) = self.deploy.manipulation_return_seconds {
-            task.manipulation_return_seconds = t;
-        }
-        if let Some(l) = self.deploy.manipulation_command_limit {
-            task.manipulation_command_limit = l;
-        }
-        if let Some(d) = self.deploy.observed_goal_max_distance {
-            task.observed_goal_max_distance = d;
+        for (_, value, field) in self.deploy.overrides(&mut task) {
+            if let Some(v) = value {
+                *field = v;
+            }
         }
         task
     }
@@ -319,14 +327,10 @@ impl TrainConfig {
         if self.locomotion.ppo.network.latent == 0 {
             return Err("locomotion.ppo.network.latent must be ≥ 1 (the adaptation module regresses onto z)".into());
         }
-        if let Some(l) = self.deploy.manipulation_command_limit {
-            non_negative("deploy.manipulation_command_limit", l)?;
-        }
-        if let Some(t) = self.deploy.manipulation_return_seconds {
-            non_negative("deploy.manipulation_return_seconds", t)?;
-        }
-        if let Some(d) = self.deploy.observed_goal_max_distance {
-            non_negative("deploy.observed_goal_max_distance", d)?;
+        for (key, value, _) in self.deploy.overrides(&mut self.task.clone()) {
+            if let Some(v) = value {
+                non_negative(&format!("deploy.{key}"), v)?;
+            }
         }
         if self.log.scene_every > 0 {
             at_least("log.scene_envs", self.log.scene_envs as u64, 1)?;
