@@ -90,7 +90,8 @@ impl Progress for Bars {
     fn checkpoint(&mut self, saved: &SavedCheckpoint) -> Option<Value> {
         let c = self.curve.as_ref()?;
         let (loco, adapt) = saved.runs_on?;
-        // On the training pool (threads: None), with nominal envs: the eval draws nothing from
+        // On the training pool (threads: None), with nominal envs and the task as deployed
+        // (the `[deploy]` section, as `alam eval` runs it): the eval draws nothing from
         // training's random streams, so the run trains the same with or without it.
         let setup = EvalSetup::nominal(c.model.clone(), c.task.clone(), None);
         let policy = TrainedPolicy::at_checkpoints(&c.run, loco, adapt, saved.dir);
@@ -205,7 +206,7 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
     let goals = cfg.log.tracking_curve_goals;
-    let curve = (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.task.clone(), goals });
+    let curve = (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.deployed_task(), goals });
     let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),

@@ -53,7 +53,8 @@ pub struct LocomotionConfig {
     pub seed: u64,
     /// Three-leg episodes, evenly over FR, FL, RR, RL.
     pub episodes: usize,
-    /// Four-leg episodes.
+    /// Four-leg episodes (as many as the three-leg set by default: a target of ≤ 0.01 cannot
+    /// be judged on fewer, where one fall is already 0.016).
     pub four_leg_episodes: usize,
     /// Length of an episode, s.
     pub seconds: f32,
@@ -73,7 +74,7 @@ impl Default for LocomotionConfig {
         Self {
             seed: 6,
             episodes: 256,
-            four_leg_episodes: 64,
+            four_leg_episodes: 256,
             seconds: 20.0,
             settle_seconds: 1.0,
             hand_over_episodes: 128,
@@ -128,7 +129,9 @@ impl Default for TrackingConfig {
 pub struct ShuttleConfig {
     /// Seed.
     pub seed: u64,
-    /// Trials (identical under nominal parameters unless the policy is stochastic).
+    /// Trials. Trial 0 is the paper's line (+x and −x); the others turn the goal line by
+    /// headings spread evenly over ±`heading_spread_degrees`, so that the trials are not
+    /// copies of one deterministic run.
     pub trials: usize,
     /// Touches in all (paper: 10).
     pub touches: usize,
@@ -140,18 +143,33 @@ pub struct ShuttleConfig {
     pub touch_threshold: f32,
     /// A trial ends unfinished after this long, s.
     pub timeout_seconds: f32,
+    /// The largest turn of a trial's goal line about the start, degrees (0: every trial on
+    /// the paper's line).
+    pub heading_spread_degrees: f32,
+}
+
+impl ShuttleConfig {
+    /// The turn of trial `k`'s goal line, rad: 0 for trial 0, then ±spread·i/m alternately
+    /// (i = 1..m, m = ⌊trials / 2⌋), so every trial count keeps the paper's line first.
+    pub fn heading(&self, k: usize) -> f32 {
+        let m = (self.trials / 2).max(1) as f32;
+        let i = k.div_ceil(2) as f32;
+        let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+        (sign * self.heading_spread_degrees * i / m).to_radians()
+    }
 }
 
 impl Default for ShuttleConfig {
     fn default() -> Self {
         Self {
             seed: 3,
-            trials: 1,
+            trials: 5,
             touches: 10,
             distance: 2.0,
             height: 0.25,
             touch_threshold: 0.05,
             timeout_seconds: 120.0,
+            heading_spread_degrees: 10.0,
         }
     }
 }
@@ -220,7 +238,7 @@ impl EvalConfig {
     /// shuttle trials, radial trials per goal, far trials per distance.
     pub fn set_episodes(&mut self, n: usize) {
         self.locomotion.episodes = n;
-        self.locomotion.four_leg_episodes = n.div_ceil(4);
+        self.locomotion.four_leg_episodes = n;
         self.locomotion.hand_over_episodes = n.div_ceil(2);
         self.stand.trials = n;
         self.tracking.goals = n;
@@ -272,6 +290,12 @@ impl EvalConfig {
         pos("shuttle.height", self.shuttle.height)?;
         pos("shuttle.touch_threshold", self.shuttle.touch_threshold)?;
         pos("shuttle.timeout_seconds", self.shuttle.timeout_seconds)?;
+        if !(0.0..=90.0).contains(&self.shuttle.heading_spread_degrees) {
+            return Err(format!(
+                "shuttle.heading_spread_degrees must be in [0, 90], got {}",
+                self.shuttle.heading_spread_degrees
+            ));
+        }
         count("radial.trials", self.radial.trials)?;
         pos("radial.height", self.radial.height)?;
         pos("radial.touch_threshold", self.radial.touch_threshold)?;
@@ -283,5 +307,23 @@ impl EvalConfig {
         }
         pos("far.success_threshold", self.far.success_threshold)?;
         pos("far.timeout_seconds", self.far.timeout_seconds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ShuttleConfig;
+
+    #[test]
+    fn shuttle_trials_keep_the_papers_line_first_and_spread_symmetrically_to_the_limit() {
+        let cfg = ShuttleConfig { trials: 5, heading_spread_degrees: 10.0, ..ShuttleConfig::default() };
+        let deg: Vec<f32> = (0..5).map(|k| cfg.heading(k).to_degrees()).collect();
+        for (got, want) in deg.iter().zip([0.0, 5.0, -5.0, 10.0, -10.0]) {
+            assert!((got - want).abs() < 1e-4, "{deg:?}");
+        }
+        let one = ShuttleConfig { trials: 1, ..cfg.clone() };
+        assert_eq!(one.heading(0), 0.0, "one trial: the paper's line");
+        let none = ShuttleConfig { heading_spread_degrees: 0.0, ..cfg };
+        assert!((0..5).all(|k| none.heading(k) == 0.0));
     }
 }

@@ -1,7 +1,9 @@
-//! §4.4.1: the shuttle run: goals 2 m ahead and 2 m behind, touched alternately.
+//! §4.4.1: the shuttle run: goals 2 m ahead and 2 m behind, touched alternately; trial 0 on
+//! the paper's line, the others with the line turned a few degrees (`heading_spread_degrees`).
 
 use alam_robot::LEG_NAMES;
 use alam_task::goals::protocols;
+use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::config::ShuttleConfig;
@@ -32,7 +34,13 @@ pub fn run(
     batch: usize,
     scene: Option<&mut Scene>,
 ) -> Result<ShuttleResult, EvalError> {
-    let sequences = vec![protocols::shuttle(cfg.touches, cfg.distance, cfg.height); cfg.trials];
+    let line = protocols::shuttle(cfg.touches, cfg.distance, cfg.height);
+    let sequences: Vec<_> = (0..cfg.trials)
+        .map(|k| {
+            let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), cfg.heading(k));
+            line.iter().map(|g| turn * g).collect()
+        })
+        .collect();
     let rules = TouchRules {
         experiment: "shuttle",
         threshold: cfg.touch_threshold,

@@ -25,6 +25,7 @@ const RULES: &[(&str, Rule)] = &[
     ("tracking.settle_seconds", NonNegative),
     ("tracking.window_seconds", Positive),
     ("shuttle.touches", Count),
+    ("shuttle.heading_spread_degrees", NonNegative),
     ("*.distance", Positive),
     ("*.height", Positive),
     ("far.height", RangePositive),
