@@ -206,7 +206,8 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
     let goals = cfg.log.tracking_curve_goals;
-    let curve = (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.deployed_task(), goals });
+    let curve =
+        (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.deployed_task(), goals });
     let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),
