@@ -143,6 +143,9 @@ pub struct EpisodeRecord {
     pub seconds: f32,
     /// The base command in force at the end (v_x, v_y, θ̇_yaw).
     pub command: [f32; 3],
+    /// The command before the last change (a resample): what a fall after a change came from
+    /// (equal to `command` when it never changed).
+    pub previous_command: [f32; 3],
     /// The last state before the end: roll and pitch (rad), base height (m).
     pub roll_pitch_height: [f32; 3],
     /// The manipulation leg's foot in the base frame then, m (four legs: zero).
@@ -153,16 +156,17 @@ pub struct EpisodeRecord {
 
 impl EpisodeRecord {
     /// The CSV header of [`EpisodeRecord::csv_row`].
-    pub const CSV_HEADER: &str = "leg,hand_over,hand_overs,zero_command,fell,seconds,cmd_vx,cmd_vy,cmd_yaw,roll,pitch,base_z,foot_x,foot_y,foot_z,foot_contact";
+    pub const CSV_HEADER: &str = "leg,hand_over,hand_overs,zero_command,fell,seconds,cmd_vx,cmd_vy,cmd_yaw,prev_vx,prev_vy,prev_yaw,roll,pitch,base_z,foot_x,foot_y,foot_z,foot_contact";
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
         let leg = self.leg.map_or("none", |l| LEG_NAMES[l]);
         let [vx, vy, yaw] = self.command;
+        let [pvx, pvy, pyaw] = self.previous_command;
         let [roll, pitch, z] = self.roll_pitch_height;
         let [fx, fy, fz] = self.manipulation_foot;
         format!(
-            "{leg},{},{},{},{},{:.2},{vx:.3},{vy:.3},{yaw:.3},{roll:.3},{pitch:.3},{z:.3},{fx:.3},{fy:.3},{fz:.3},{:.3}",
+            "{leg},{},{},{},{},{:.2},{vx:.3},{vy:.3},{yaw:.3},{pvx:.3},{pvy:.3},{pyaw:.3},{roll:.3},{pitch:.3},{z:.3},{fx:.3},{fy:.3},{fz:.3},{:.3}",
             self.hand_over as u8,
             self.hand_overs,
             self.zero_command as u8,
@@ -341,6 +345,11 @@ fn run_set(
                 }
                 let s = env.task.sim().state(i);
                 let (roll, pitch) = s.roll_pitch();
+                if step == 0 {
+                    e.last.previous_command = commands[i];
+                } else if commands[i] != e.last.command {
+                    e.last.previous_command = e.last.command;
+                }
                 e.last.command = commands[i];
                 e.last.roll_pitch_height = [roll, pitch, s.base_position.z];
                 // The leg lifted now (`scripted_leg.switch_seconds` hands it over mid-episode).
