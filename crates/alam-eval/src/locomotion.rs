@@ -144,7 +144,8 @@ pub struct EpisodeRecord {
     /// The base command in force at the end (v_x, v_y, θ̇_yaw).
     pub command: [f32; 3],
     /// The command before the last change (a resample): what a fall after a change came from
-    /// (equal to `command` when it never changed).
+    /// (equal to `command` when it never changed; with `task.command_ramp_seconds` > 0 the
+    /// command changes every step of a ramp, so this is the command one step before the end).
     pub previous_command: [f32; 3],
     /// The last state before the end: roll and pitch (rad), base height (m).
     pub roll_pitch_height: [f32; 3],

@@ -1,19 +1,26 @@
-"""Falls of stage 1's one-leg sets against the size of the 10 s command change before them.
+"""Falls of stage 1's one-leg sets against the size of the command change before them.
 
-Usage: python3 falls_by_change.py RUN/eval/locomotion_episodes.csv [...] (alam eval's
-locomotion experiment from the commit that adds this file on: the CSV's prev_* columns).
+Usage: python3 falls_by_change.py [--resample-seconds S] RUN/eval/locomotion_episodes.csv [...]
+(alam eval's locomotion experiment from the commit that adds this file on: the CSV's prev_*
+columns). S is the run's `task.command_resample_seconds` (default 10, the paper's); with a
+20 s episode only the first resample is looked at, falls in the 2.5 s after it.
 """
-import csv, sys, math
-for path in sys.argv[1:]:
+import argparse, csv, math
+ap = argparse.ArgumentParser()
+ap.add_argument('--resample-seconds', type=float, default=10.0)
+ap.add_argument('csv', nargs='+')
+args = ap.parse_args()
+T = args.resample_seconds
+for path in args.csv:
     rows = list(csv.DictReader(open(path)))
     one = [r for r in rows if r['hand_over'] == '0' and r['zero_command'] == '0']
     def d(r):
         dv = math.hypot(float(r['cmd_vx'])-float(r['prev_vx']), float(r['cmd_vy'])-float(r['prev_vy']))
         dy = abs(float(r['cmd_yaw'])-float(r['prev_yaw']))
         return dv, dy
-    changed = [r for r in one if float(r['seconds']) > 10.0]
-    falls_after = [r for r in changed if r['fell'] == '1' and float(r['seconds']) < 12.5]
-    print(path, 'one-leg-set episodes', len(one), 'past 10 s', len(changed), 'falls 10-12.5 s', len(falls_after),
+    changed = [r for r in one if float(r['seconds']) > T]
+    falls_after = [r for r in changed if r['fell'] == '1' and float(r['seconds']) < T + 2.5]
+    print(path, 'one-leg-set episodes', len(one), 'past 10 s', len(changed), f'falls {T:g}-{T + 2.5:g} s', len(falls_after),
           'all falls', sum(r['fell'] == '1' for r in one))
     bins = [(0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 3.0)]
     for lo, hi in bins:
