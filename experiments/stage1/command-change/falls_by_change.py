@@ -11,16 +11,21 @@ ap.add_argument('--resample-seconds', type=float, default=10.0)
 ap.add_argument('csv', nargs='+')
 args = ap.parse_args()
 T = args.resample_seconds
+
+
+def d(r):
+    """‖Δv_xy‖ and |Δθ̇_yaw| of the episode's last command change."""
+    dv = math.hypot(float(r['cmd_vx'])-float(r['prev_vx']), float(r['cmd_vy'])-float(r['prev_vy']))
+    dy = abs(float(r['cmd_yaw'])-float(r['prev_yaw']))
+    return dv, dy
+
+
 for path in args.csv:
     rows = list(csv.DictReader(open(path)))
     one = [r for r in rows if r['hand_over'] == '0' and r['zero_command'] == '0']
-    def d(r):
-        dv = math.hypot(float(r['cmd_vx'])-float(r['prev_vx']), float(r['cmd_vy'])-float(r['prev_vy']))
-        dy = abs(float(r['cmd_yaw'])-float(r['prev_yaw']))
-        return dv, dy
     changed = [r for r in one if float(r['seconds']) > T]
     falls_after = [r for r in changed if r['fell'] == '1' and float(r['seconds']) < T + 2.5]
-    print(path, 'one-leg-set episodes', len(one), 'past 10 s', len(changed), f'falls {T:g}-{T + 2.5:g} s', len(falls_after),
+    print(path, 'one-leg-set episodes', len(one), f'past {T:g} s', len(changed), f'falls {T:g}-{T + 2.5:g} s', len(falls_after),
           'all falls', sum(r['fell'] == '1' for r in one))
     bins = [(0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 3.0)]
     for lo, hi in bins:
