@@ -446,4 +446,23 @@ mod tests {
             assert_eq!(lm, [l[1], l[0], l[3], l[2]], "{name}");
         }
     }
+
+    #[test]
+    fn the_manipulation_mirror_flips_the_goal_and_the_lateral_commands() {
+        let layout = ObsLayout::manipulation();
+        let x: Vec<f32> = (0..layout.size()).map(|i| i as f32 + 1.0).collect();
+        let m = mirrored(&layout, &x);
+        let (b, bm) = (|n| block(&layout, &x, n), |n| block(&layout, &m, n));
+        for name in ["goal_base", "projected_goal_base", "manipulation_foot_base"] {
+            let [gx, gy, gz] = b(name).try_into().unwrap();
+            assert_eq!(bm(name), [gx, -gy, gz], "{name}");
+        }
+        let l = b("leg_state");
+        assert_eq!(bm("leg_state"), [l[1], l[0], l[3], l[2]]);
+        // a_man (hip, thigh, calf of the manipulation leg), then a_cmd (v_x, v_y, ω_z).
+        let a = b("last_action");
+        assert_eq!(bm("last_action"), [-a[0], a[1], a[2], a[3], -a[4], -a[5]]);
+        let q = b("joint_pos");
+        assert_eq!(&bm("joint_pos")[3..6], &[-q[0], q[1], q[2]], "FL gets FR's");
+    }
 }

@@ -59,6 +59,12 @@ pub struct PpoStageConfig {
     /// An annealed ceiling on the action std (ours; absent: rsl_rl's freely learned std).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub std_anneal: Option<StdAnneal>,
+    /// Stage 3 (ours; false: the last iteration's weights, the paper's reading): `final` becomes
+    /// the checkpoint whose checkpoint eval (`alam train`'s tracking eval of
+    /// `log.tracking_curve_goals` goals after every `save_every` iterations, other goals than
+    /// `alam eval`'s) has the lowest mean error with ≤ 2 % of its goals ending in a fall; the
+    /// last iteration's weights go to `last`.
+    pub keep_best: bool,
 }
 
 impl Default for PpoStageConfig {
@@ -70,6 +76,7 @@ impl Default for PpoStageConfig {
             normalize_observations: true,
             ppo: PpoConfig::default(),
             std_anneal: None,
+            keep_best: false,
         }
     }
 }
@@ -308,8 +315,26 @@ impl TrainConfig {
         validate_ppo_stage("locomotion", &self.locomotion)?;
         validate_ppo_stage("manipulation", &self.manipulation)?;
         if self.manipulation.ppo.symmetry.active() {
-            return Err("manipulation.ppo.symmetry: only the locomotion task declares a symmetry (its leg \
-                        selection and goals are not mirrored); leave augment = false and mirror_loss = 0"
+            // The mirror flips a_cmd's v_y and ω_z: only ranges symmetric about 0 map a
+            // mirrored action to the mirrored command.
+            let c = &self.task.commands;
+            for (key, [lo, hi]) in [("lin_vel_y", c.lin_vel_y), ("yaw_rate", c.yaw_rate)] {
+                if lo != -hi {
+                    return Err(format!(
+                        "manipulation.ppo.symmetry needs task.commands.{key} symmetric about 0 (the mirror \
+                         flips it), got [{lo}, {hi}]"
+                    ));
+                }
+            }
+        }
+        if self.locomotion.keep_best {
+            return Err("locomotion.keep_best: only stage 3 evaluates its checkpoints (the tracking eval); \
+                        set it under [manipulation]"
+                .into());
+        }
+        if self.manipulation.keep_best && self.log.tracking_curve_goals == 0 {
+            return Err("manipulation.keep_best chooses by the checkpoint evals: log.tracking_curve_goals \
+                        must be ≥ 1, got 0"
                 .into());
         }
         let a = &self.adaptation;
@@ -433,6 +458,26 @@ mod tests {
         assert!(bad.unwrap_err().to_string().contains("deploy.manipulation_return_seconds"));
         let plain = TrainConfig::from_toml("", "plain.toml").unwrap();
         assert_eq!(plain.deployed_task(), plain.task, "no section: deployed as trained");
+    }
+
+    #[test]
+    fn keep_best_is_stage_3s_and_needs_the_checkpoint_evals() {
+        let err = |text: &str| TrainConfig::from_toml(text, "t.toml").unwrap_err().to_string();
+        assert!(err("[locomotion]\nkeep_best = true\n").contains("locomotion.keep_best"));
+        let e = err("[manipulation]\nkeep_best = true\n[log]\ntracking_curve_goals = 0\n");
+        assert!(e.contains("manipulation.keep_best") && e.contains("log.tracking_curve_goals"), "{e}");
+        let cfg = TrainConfig::from_toml("[manipulation]\nkeep_best = true\n", "t.toml").unwrap();
+        assert!(cfg.manipulation.keep_best && !cfg.locomotion.keep_best);
+        assert_eq!(TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap(), cfg);
+    }
+
+    #[test]
+    fn stage_3s_symmetry_needs_symmetric_lateral_command_ranges() {
+        let sym = "[manipulation.ppo.symmetry]\naugment = true\n";
+        assert!(TrainConfig::from_toml(sym, "t.toml").is_ok(), "the default ranges are symmetric");
+        let e = TrainConfig::from_toml(&format!("{sym}[task.commands]\nyaw_rate = [-1.0, 0.5]\n"), "t.toml");
+        let e = e.unwrap_err().to_string();
+        assert!(e.contains("manipulation.ppo.symmetry") && e.contains("task.commands.yaw_rate"), "{e}");
     }
 
     #[test]

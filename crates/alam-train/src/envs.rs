@@ -175,17 +175,29 @@ impl VecEnv for LocomotionEnv {
     }
 }
 
+fn permutation((source, sign): (Vec<usize>, Vec<f32>)) -> SignedPermutation {
+    SignedPermutation::new(source, sign).expect("the layouts' mirrors are involutions (tested)")
+}
+
 /// The locomotion task's left–right mirror (FR ↔ FL, RR ↔ RL, y → −y) on its observations,
 /// privileged observations and joint-position actions, as the learner applies it.
 pub fn locomotion_symmetry(obs: &ObsLayout, privileged: &ObsLayout) -> Symmetry {
-    let permutation = |(source, sign): (Vec<usize>, Vec<f32>)| {
-        SignedPermutation::new(source, sign).expect("the layouts' mirrors are involutions (tested)")
-    };
-    let actions = Mirror::JointAngles.signed_permutation(NUM_JOINTS).into_iter().unzip();
     Symmetry {
         obs: permutation(obs.mirror()),
         privileged: permutation(privileged.mirror()),
-        actions: permutation(actions),
+        actions: permutation(Mirror::JointAngles.signed_permutation(NUM_JOINTS).into_iter().unzip()),
+    }
+}
+
+/// The manipulation task's left–right mirror on its observations and its actions (a_man's
+/// hip offset, a_cmd's v_y and ω_z flip). Nearest-hip selection, the goal distribution and
+/// the command ranges (validated symmetric) are mirror-symmetric; the frozen locomotion policy
+/// inside the env is only as symmetric as stage 1 made it.
+pub fn manipulation_symmetry(obs: &ObsLayout) -> Symmetry {
+    Symmetry {
+        obs: permutation(obs.mirror()),
+        privileged: permutation((Vec::new(), Vec::new())),
+        actions: permutation(Mirror::ManipulationAction.signed_permutation(MANIPULATION_ACTIONS).into_iter().unzip()),
     }
 }
 
@@ -343,6 +355,9 @@ impl VecEnv for ManipulationEnv {
     }
     fn observe(&mut self, obs: &mut [f32], _privileged: &mut [f32]) {
         self.task.observe(obs);
+    }
+    fn symmetry(&self) -> Option<Symmetry> {
+        Some(manipulation_symmetry(self.task.layout()))
     }
     fn step(&mut self, a_mc: &[f32], t: &mut Transition) {
         self.task.command(a_mc, &mut self.loco_obs);

@@ -14,6 +14,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use alam_log::McapLog;
 use alam_ppo::adaptation::{AdaptationTrainer, ObsHistory};
+use alam_ppo::checkpoint::write_json;
 use alam_ppo::student::Student;
 use alam_ppo::{CheckpointError, RolloutState, Runner, Transition, VecEnv};
 use alam_robot::RobotModel;
@@ -26,7 +27,7 @@ use serde_json::Value;
 use crate::config::{AdaptationStageConfig, PpoStageConfig, TrainConfig};
 use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv, Resumable};
 use crate::metrics;
-use crate::run::{RunDir, Stage, read_env_state, write_env_state};
+use crate::run::{CHECKPOINT_EVAL, RunDir, Stage, read_env_state, write_env_state};
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -200,13 +201,16 @@ impl Context<'_> {
         self.progress.message(text);
     }
 
-    /// Logs what [`Progress::checkpoint`] makes of a checkpoint just saved.
+    /// Logs what [`Progress::checkpoint`] makes of a checkpoint just saved, and writes it into
+    /// the checkpoint folder as its [`CHECKPOINT_EVAL`] (what `keep_best` chooses by).
     fn checkpoint_eval(&mut self, saved: SavedCheckpoint) -> Result<(), TrainError> {
         let Some(Value::Object(mut record)) = self.progress.checkpoint(&saved) else { return Ok(()) };
         record.insert("iteration".into(), saved.iteration.into());
         record.insert("env_steps".into(), saved.env_steps.into());
+        let record = Value::Object(record);
+        write_json(&saved.dir.join(CHECKPOINT_EVAL), &record)?;
         let topic = format!("/train/{}/checkpoint_eval", saved.stage.name());
-        self.log.log_json(&topic, &metrics::checkpoint_eval_schema(saved.stage.name()), &Value::Object(record), now());
+        self.log.log_json(&topic, &metrics::checkpoint_eval_schema(saved.stage.name()), &record, now());
         self.log.flush()?;
         Ok(())
     }
@@ -411,6 +415,10 @@ trait StageLoop {
     fn saved(&self, _ctx: &mut Context, _iteration: u64, _dir: &Path) -> Result<(), TrainError> {
         Ok(())
     }
+    /// After the final checkpoint and its eval are written.
+    fn finished(&self, _ctx: &mut Context, _run: &RunDir) -> Result<(), TrainError> {
+        Ok(())
+    }
 }
 
 /// A stage: resume from its newest checkpoint, iterate, log, checkpoint (with the envs' state
@@ -457,6 +465,7 @@ fn run_stage(
     let dir = run.final_checkpoint(stage);
     l.save_final(&dir)?;
     l.saved(ctx, total, &dir)?;
+    l.finished(ctx, &run)?;
     Ok(None)
 }
 
@@ -569,7 +578,38 @@ where
         let (stage, runs_on, env_steps) = (self.stage, self.runs_on, iteration * self.batch());
         ctx.checkpoint_eval(SavedCheckpoint { stage, iteration, env_steps, dir, runs_on })
     }
+
+    /// `keep_best`: the checkpoint with the best eval becomes `final`.
+    fn finished(&self, ctx: &mut Context, run: &RunDir) -> Result<(), TrainError> {
+        if !self.s.keep_best {
+            return Ok(());
+        }
+        let name = self.stage.name();
+        let Some((best, record)) = run.best_checkpoint(self.stage, KEEP_BEST_MAX_FALL_SHARE) else {
+            ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
+            return Ok(());
+        };
+        let what = format!(
+            "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall)",
+            record["iteration"],
+            100.0 * record["mean_error_m"].as_f64().unwrap_or(f64::NAN),
+            record["falls"],
+            record["goals"]
+        );
+        if best == run.final_checkpoint(self.stage) {
+            ctx.say(&format!("{name}: keep_best: the last iteration is the best checkpoint, {what}"));
+        } else {
+            run.promote_to_final(self.stage, &best)?;
+            let last = run.last_checkpoint(self.stage);
+            ctx.say(&format!("{name}: keep_best: final is {what}; the last iteration is in {}", last.display()));
+        }
+        Ok(())
+    }
 }
+
+/// `keep_best` considers the checkpoints with at most this share of their eval's goals ending
+/// in a fall (issue 18's tracking target: ≤ 2 %).
+const KEEP_BEST_MAX_FALL_SHARE: f64 = 0.02;
 
 /// A PPO stage (see [`run_stage`]).
 fn ppo_stage<E: VecEnv + Stats + Resumable>(

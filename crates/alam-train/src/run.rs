@@ -6,18 +6,25 @@
 //! RUN/<stage>/iter_000100/     periodic checkpoints (locomotion, adaptation, manipulation);
 //!                              the newest also holds envs.msgpack, the envs' whole state
 //! RUN/<stage>/final/           the stage's result
+//! RUN/<stage>/last/            the last iteration, where `keep_best` made another one final
 //! ```
 
 use std::path::{Path, PathBuf};
 
 use alam_ppo::CheckpointError;
+use alam_ppo::checkpoint::write_dir_atomically;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
+use serde_json::Value;
 
 use crate::config::{ConfigError, TrainConfig};
 
 /// The file of a checkpoint that holds the envs' state (MessagePack).
 pub const ENV_STATE: &str = "envs.msgpack";
+
+/// A checkpoint's eval record (stage 3's tracking eval of it, as logged at
+/// `/train/manipulation/checkpoint_eval`), written into the checkpoint folder when one ran.
+pub const CHECKPOINT_EVAL: &str = "checkpoint_eval.json";
 
 /// The tag an env-state file starts with: files of another layout are refused, not misread.
 const ENV_STATE_FORMAT: &str = "alam-envs-1";
@@ -124,6 +131,11 @@ impl RunDir {
         self.stage_dir(stage).join("final")
     }
 
+    /// Where [`RunDir::promote_to_final`] keeps a stage's last iteration when `final` is another.
+    pub fn last_checkpoint(&self, stage: Stage) -> PathBuf {
+        self.stage_dir(stage).join("last")
+    }
+
     /// The periodic checkpoint after `iteration`.
     pub fn checkpoint(&self, stage: Stage, iteration: u64) -> PathBuf {
         self.stage_dir(stage).join(format!("iter_{iteration:06}"))
@@ -208,25 +220,73 @@ impl RunDir {
             if dst.is_dir() {
                 continue;
             }
-            let tmp = self.stage_dir(s).join("final.partial");
-            let copy = || -> std::io::Result<()> {
-                let _ = std::fs::remove_dir_all(&tmp);
-                std::fs::create_dir_all(&tmp)?;
-                for e in std::fs::read_dir(&src)? {
-                    let e = e?;
-                    std::fs::copy(e.path(), tmp.join(e.file_name()))?;
-                }
-                std::fs::rename(&tmp, &dst)
-            };
-            copy().map_err(|e| format!("copying {} to {}: {e}", src.display(), dst.display()))?;
+            copy_checkpoint(&src, &dst).map_err(|e| e.to_string())?;
         }
         Ok(())
+    }
+
+    /// The stage's checkpoint (periodic or final) whose [`CHECKPOINT_EVAL`] has the lowest
+    /// `mean_error_m` among those with at most `max_fall_share` of their goals ending in a
+    /// fall, the later of equals, with that record; where none qualifies, the one with the
+    /// fewest falls (then the lowest error); None where no checkpoint holds a record.
+    pub fn best_checkpoint(&self, stage: Stage, max_fall_share: f64) -> Option<(PathBuf, Value)> {
+        let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
+        // Ordered by (disqualified, falls if disqualified, error, later first).
+        let mut best: Option<((bool, u64, f64, std::cmp::Reverse<u64>), PathBuf, Value)> = None;
+        for e in entries.filter_map(|e| e.ok()) {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name != "final" && !name.starts_with("iter_") {
+                continue;
+            }
+            let Ok(bytes) = std::fs::read(e.path().join(CHECKPOINT_EVAL)) else { continue };
+            let Ok(record) = serde_json::from_slice::<Value>(&bytes) else { continue };
+            let field = |k: &str| record[k].as_f64();
+            let (Some(error), Some(falls), Some(goals), Some(iteration)) = (
+                field("mean_error_m"),
+                record["falls"].as_u64(),
+                record["goals"].as_u64(),
+                record["iteration"].as_u64(),
+            ) else {
+                continue;
+            };
+            let out = falls as f64 > max_fall_share * goals as f64;
+            let key = (out, if out { falls } else { 0 }, error, std::cmp::Reverse(iteration));
+            if best.as_ref().is_none_or(|(k, ..)| key.partial_cmp(k) == Some(std::cmp::Ordering::Less)) {
+                best = Some((key, e.path(), record));
+            }
+        }
+        best.map(|(_, path, record)| (path, record))
+    }
+
+    /// Makes checkpoint `best` of `stage` its final one; the final it replaces moves to
+    /// `last` (both through a temporary folder and a rename).
+    pub fn promote_to_final(&self, stage: Stage, best: &Path) -> Result<(), CheckpointError> {
+        let (last, fin) = (self.last_checkpoint(stage), self.final_checkpoint(stage));
+        copy_checkpoint(&fin, &last)?;
+        copy_checkpoint(best, &fin)
     }
 
     /// Checks the folder holds the final checkpoints every stage before `stage` leaves.
     pub fn require_earlier(&self, stage: Stage) -> Result<(), String> {
         stage.earlier().iter().try_for_each(|&s| self.require_final(s).map(drop))
     }
+}
+
+/// Copies checkpoint folder `src` to `dst` (replacing it) without its env state.
+fn copy_checkpoint(src: &Path, dst: &Path) -> Result<(), CheckpointError> {
+    write_dir_atomically(dst, |tmp| {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| CheckpointError::Io { path, source }
+        };
+        for e in std::fs::read_dir(src).map_err(io(src))? {
+            let e = e.map_err(io(src))?;
+            if e.file_name() != ENV_STATE {
+                std::fs::copy(e.path(), tmp.join(e.file_name())).map_err(io(&e.path()))?;
+            }
+        }
+        Ok(())
+    })
 }
 
 /// Whether `path` is an empty or missing folder.
@@ -264,5 +324,51 @@ impl RunDir {
         }
         std::fs::create_dir_all(&self.path).map_err(|e| format!("{shown}: {e}"))?;
         write_atomically(&self.config_path(), cfg.to_toml().as_bytes()).map_err(|e| format!("{shown}: {e}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A checkpoint folder with a model file saying `tag` and, with `eval`, its eval record.
+    fn checkpoint(dir: &Path, tag: &str, eval: Option<(u64, f64, u64)>) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join("model.bpk"), tag).unwrap();
+        std::fs::write(dir.join(ENV_STATE), "envs").unwrap();
+        if let Some((iteration, error, falls)) = eval {
+            let record =
+                serde_json::json!({ "iteration": iteration, "mean_error_m": error, "falls": falls, "goals": 100 });
+            std::fs::write(dir.join(CHECKPOINT_EVAL), record.to_string()).unwrap();
+        }
+    }
+
+    #[test]
+    fn the_best_checkpoint_is_the_lowest_error_within_the_fall_share_and_becomes_final() {
+        let run = RunDir::new(std::env::temp_dir().join(format!("alam-best-{}", std::process::id())));
+        let _ = std::fs::remove_dir_all(&run.path);
+        let stage = Stage::Manipulation;
+        checkpoint(&run.checkpoint(stage, 50), "50", Some((50, 0.05, 0)));
+        checkpoint(&run.checkpoint(stage, 100), "100", Some((100, 0.02, 2)));
+        checkpoint(&run.checkpoint(stage, 150), "150", Some((150, 0.01, 3))); // 3 % of goals fell
+        checkpoint(&run.checkpoint(stage, 200), "200", None);
+        checkpoint(&run.final_checkpoint(stage), "final", Some((250, 0.03, 0)));
+        let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(100));
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.05)), Some(150), "a looser share admits 150");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.0)), Some(250), "no fall allowed: 50 or final");
+        checkpoint(&run.checkpoint(stage, 300), "300", Some((300, 0.02, 2)));
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(300), "of equal errors the later");
+
+        let (best, _) = run.best_checkpoint(stage, 0.02).unwrap();
+        run.promote_to_final(stage, &best).unwrap();
+        let read = |dir: PathBuf, file: &str| std::fs::read_to_string(dir.join(file)).ok();
+        assert_eq!(read(run.final_checkpoint(stage), "model.bpk").as_deref(), Some("300"));
+        assert_eq!(read(run.final_checkpoint(stage), ENV_STATE), None, "no env state in final");
+        assert_eq!(read(run.last_checkpoint(stage), "model.bpk").as_deref(), Some("final"));
+        assert!(run.stage_finished(stage));
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(300), "last/ is not a candidate");
+        assert_eq!(run.best_checkpoint(Stage::Locomotion, 0.02).map(|(p, _)| p), None);
+        std::fs::remove_dir_all(&run.path).unwrap();
     }
 }
