@@ -232,7 +232,8 @@ impl RunDir {
     pub fn best_checkpoint(&self, stage: Stage, max_fall_share: f64) -> Option<(PathBuf, Value)> {
         let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
         // Ordered by (disqualified, falls if disqualified, error, later first).
-        let mut best: Option<((bool, u64, f64, std::cmp::Reverse<u64>), PathBuf, Value)> = None;
+        type Rank = (bool, u64, f64, std::cmp::Reverse<u64>);
+        let mut best: Option<(Rank, PathBuf, Value)> = None;
         for e in entries.filter_map(|e| e.ok()) {
             let name = e.file_name().to_string_lossy().into_owned();
             if name != "final" && !name.starts_with("iter_") {
