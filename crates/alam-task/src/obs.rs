@@ -388,6 +388,13 @@ mod tests {
         source.iter().zip(&sign).map(|(&j, s)| s * x[j]).collect()
     }
 
+    /// An observation whose value i is i + 1, and its mirror.
+    fn numbered_and_mirrored(layout: &ObsLayout) -> (Vec<f32>, Vec<f32>) {
+        let x: Vec<f32> = (0..layout.size()).map(|i| i as f32 + 1.0).collect();
+        let m = mirrored(layout, &x);
+        (x, m)
+    }
+
     fn block<'a>(layout: &ObsLayout, x: &'a [f32], name: &str) -> &'a [f32] {
         let (off, t) = layout.find(name).unwrap();
         &x[off..off + t.size]
@@ -424,8 +431,7 @@ mod tests {
     #[test]
     fn the_locomotion_mirror_swaps_left_and_right_and_flips_lateral_values() {
         let layout = ObsLayout::locomotion();
-        let x: Vec<f32> = (0..layout.size()).map(|i| i as f32 + 1.0).collect();
-        let m = mirrored(&layout, &x);
+        let (x, m) = numbered_and_mirrored(&layout);
         let (b, bm) = (|n| block(&layout, &x, n), |n| block(&layout, &m, n));
         let [gx, gy, gz] = b("projected_gravity").try_into().unwrap();
         assert_eq!(bm("projected_gravity"), [gx, -gy, gz]);
@@ -450,8 +456,7 @@ mod tests {
     #[test]
     fn the_manipulation_mirror_flips_the_goal_and_the_lateral_commands() {
         let layout = ObsLayout::manipulation();
-        let x: Vec<f32> = (0..layout.size()).map(|i| i as f32 + 1.0).collect();
-        let m = mirrored(&layout, &x);
+        let (x, m) = numbered_and_mirrored(&layout);
         let (b, bm) = (|n| block(&layout, &x, n), |n| block(&layout, &m, n));
         for name in ["goal_base", "projected_goal_base", "manipulation_foot_base"] {
             let [gx, gy, gz] = b(name).try_into().unwrap();

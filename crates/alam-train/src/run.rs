@@ -241,9 +241,8 @@ impl RunDir {
             }
             let Ok(bytes) = std::fs::read(e.path().join(CHECKPOINT_EVAL)) else { continue };
             let Ok(record) = serde_json::from_slice::<Value>(&bytes) else { continue };
-            let field = |k: &str| record[k].as_f64();
             let (Some(error), Some(falls), Some(goals), Some(iteration)) = (
-                field("mean_error_m"),
+                record["mean_error_m"].as_f64(),
                 record["falls"].as_u64(),
                 record["goals"].as_u64(),
                 record["iteration"].as_u64(),
