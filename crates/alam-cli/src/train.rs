@@ -52,6 +52,8 @@ struct Curve {
     model: Arc<RobotModel>,
     task: TaskConfig,
     goals: usize,
+    /// Validation shuttle trials (0: none).
+    shuttles: usize,
 }
 
 impl Bars {
@@ -95,11 +97,26 @@ impl Progress for Bars {
         // training's random streams, so the run trains the same with or without it.
         let setup = EvalSetup::nominal(c.model.clone(), c.task.clone(), None);
         let policy = TrainedPolicy::at_checkpoints(&c.run, loco, adapt, saved.dir);
-        match alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals) {
+        let evals = alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals).and_then(|mut record| {
+            if c.shuttles > 0 {
+                let shuttle = alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?;
+                record.as_object_mut().expect("an object").extend(shuttle.as_object().expect("an object").clone());
+            }
+            Ok(record)
+        });
+        match evals {
             Ok(record) => {
                 let cm = |k: &str| record[k].as_f64().map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
+                let shuttle = match record["shuttle_completed"].as_u64() {
+                    Some(done) => format!(
+                        "; validation shuttle {done}/{} (mean touches {:.1})",
+                        c.shuttles,
+                        record["shuttle_mean_touches"].as_f64().unwrap_or(f64::NAN)
+                    ),
+                    None => String::new(),
+                };
                 let text = format!(
-                    "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}",
+                    "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}{shuttle}",
                     saved.stage.name(),
                     saved.iteration,
                     c.goals,
@@ -111,7 +128,7 @@ impl Progress for Bars {
                 Some(record)
             }
             Err(e) => {
-                self.println(&format!("warning: tracking eval of {}: {e}", saved.dir.display()));
+                self.println(&format!("warning: checkpoint eval of {}: {e}", saved.dir.display()));
                 None
             }
         }
@@ -205,9 +222,14 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
-    let goals = cfg.log.tracking_curve_goals;
-    let curve =
-        (goals > 0).then(|| Curve { run: a.out.clone(), model: model.clone(), task: cfg.deployed_task(), goals });
+    let (goals, shuttles) = (cfg.log.tracking_curve_goals, cfg.log.validation_shuttle_trials);
+    let curve = (goals > 0).then(|| Curve {
+        run: a.out.clone(),
+        model: model.clone(),
+        task: cfg.deployed_task(),
+        goals,
+        shuttles,
+    });
     let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),

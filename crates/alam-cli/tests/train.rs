@@ -89,6 +89,9 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     assert_eq!(evals[1]["goals"].as_u64(), Some(4));
     let falls = evals[1]["falls"].as_u64().unwrap();
     assert!(falls == 4 || evals[1]["mean_error_m"].as_f64().unwrap() > 0.0, "{}", evals[1]);
+    // ... and its validation shuttle (`log.validation_shuttle_trials = 1`).
+    assert_eq!(evals[1]["shuttle_trials"].as_u64(), Some(1), "{}", evals[1]);
+    assert!(evals[1]["shuttle_completed"].as_u64().is_some_and(|n| n <= 1), "{}", evals[1]);
     let out = alam(&["report", "--run", out_dir.to_str().unwrap()]);
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("stage 3, iteration 4"), "{out:?}");
@@ -470,10 +473,11 @@ fn without_amx_bf16_is_refused_and_auto_trains_exactly_as_f32() {
     assert_eq!(smoke.matches("matmul = \"auto\"").count(), 2, "smoke.toml sets both PPO stages to auto");
     let bf16 = write(&dir, "bf16.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"bf16\""));
     // Nor do stage 3's checkpoint evals change what it trains: the f32 run has none.
-    assert!(smoke.contains("tracking_curve_goals = 4"));
+    assert!(smoke.contains("tracking_curve_goals = 4") && smoke.contains("validation_shuttle_trials = 1"));
     let f32 = smoke
         .replace("matmul = \"auto\"", "matmul = \"f32\"")
-        .replace("tracking_curve_goals = 4", "tracking_curve_goals = 0");
+        .replace("tracking_curve_goals = 4", "tracking_curve_goals = 0")
+        .replace("validation_shuttle_trials = 1", "validation_shuttle_trials = 0");
     let f32 = write(&dir, "f32.toml", &f32);
     let refused = dir.join("refused");
     assert_clean_error(

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::EvalError;
-use crate::config::TrackingConfig;
+use crate::config::{ShuttleConfig, TrackingConfig};
 use crate::harness::{EvalSetup, Policy};
 use crate::tracking::{self, TrackingResult};
 use alam_train::RunDir;
@@ -72,6 +72,8 @@ pub struct TrackingPoint {
     pub median_error_m: Option<f64>,
     /// Goals that ended in a fall.
     pub falls: u64,
+    /// Validation shuttle trials completed, of `log.validation_shuttle_trials` (None: not run).
+    pub shuttle_completed: Option<u64>,
 }
 
 /// The seed of the checkpoint evals' goals (the same goals at every checkpoint).
@@ -97,6 +99,25 @@ pub fn checkpoint_tracking(
     }))
 }
 
+/// The validation shuttle of stage-3 checkpoints (`log.validation_shuttle_trials` trials): its
+/// own seed, and goal lines turned by up to ±30° (`alam eval`'s: seed 3, ±10°), so that a
+/// checkpoint chosen by it is not chosen on the eval's own trials.
+pub fn validation_shuttle(trials: usize) -> ShuttleConfig {
+    ShuttleConfig { seed: 101, trials, heading_spread_degrees: 30.0, ..ShuttleConfig::default() }
+}
+
+/// The validation shuttle of a checkpoint's `policy`, as the fields training adds to its
+/// checkpoint eval record.
+pub fn checkpoint_shuttle(setup: &EvalSetup, policy: &dyn Policy, trials: usize) -> Result<Value, EvalError> {
+    let r = crate::shuttle::run(setup, policy, &validation_shuttle(trials), trials, None)?;
+    Ok(json!({
+        "shuttle_trials": trials,
+        "shuttle_completed": r.completed,
+        "shuttle_mean_touches": r.mean_touches,
+        "shuttle_mean_seconds": r.mean_total_seconds,
+    }))
+}
+
 /// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).
 pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
     let records = latest_by_iteration(run, "/train/manipulation/checkpoint_eval")?;
@@ -109,6 +130,7 @@ pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
             mean_error_m: r["mean_error_m"].as_f64(),
             median_error_m: r["median_error_m"].as_f64(),
             falls: r["falls"].as_u64().unwrap_or(0),
+            shuttle_completed: r["shuttle_completed"].as_u64(),
         })
         .collect())
 }
@@ -116,16 +138,17 @@ pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
 /// Writes `tracking_curve.png` and `tracking_curve.csv` into `out`; returns the files.
 pub fn write_tracking_report(points: &[TrackingPoint], out: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.5}"));
-    let mut csv = String::from("iteration,env_steps,goals,mean_error_m,median_error_m,falls\n");
+    let mut csv = String::from("iteration,env_steps,goals,mean_error_m,median_error_m,falls,shuttle_completed\n");
     for p in points {
         csv.push_str(&format!(
-            "{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{}\n",
             p.iteration,
             p.env_steps,
             p.goals,
             opt(p.mean_error_m),
             opt(p.median_error_m),
-            p.falls
+            p.falls,
+            p.shuttle_completed.map_or(String::new(), |n| n.to_string())
         ));
     }
     let csv_path = out.join("tracking_curve.csv");

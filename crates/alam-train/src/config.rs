@@ -62,8 +62,9 @@ pub struct PpoStageConfig {
     /// Stage 3 (ours; false: the last iteration's weights, the paper's reading): `final` becomes
     /// the checkpoint whose checkpoint eval (`alam train`'s tracking eval of
     /// `log.tracking_curve_goals` goals after every `save_every` iterations, other goals than
-    /// `alam eval`'s) has the lowest mean error with ≤ 2 % of its goals ending in a fall; the
-    /// last iteration's weights go to `last`.
+    /// `alam eval`'s) has the lowest mean error with ≤ 2 % of its goals ending in a fall, or,
+    /// with `log.validation_shuttle_trials`, the most validation shuttles completed among those
+    /// within 3 cm; the last iteration's weights go to `last`.
     pub keep_best: bool,
 }
 
@@ -151,11 +152,21 @@ pub struct LogConfig {
     /// Goals of the short tracking eval (§4.3) of every stage-3 checkpoint, logged as
     /// `/train/manipulation/checkpoint_eval`: the sample-efficiency curve `alam report` plots (0: none).
     pub tracking_curve_goals: usize,
+    /// Trials of a validation shuttle (§4.4.1's run on its own seed and goal lines, not
+    /// `alam eval`'s) added to every stage-3 checkpoint eval; `manipulation.keep_best` then
+    /// chooses by it among the checkpoints that meet the tracking target (0: none).
+    pub validation_shuttle_trials: usize,
 }
 
 impl Default for LogConfig {
     fn default() -> Self {
-        Self { scene_every: 50, scene_envs: 4, scene_seconds: 4.0, tracking_curve_goals: 200 }
+        Self {
+            scene_every: 50,
+            scene_envs: 4,
+            scene_seconds: 4.0,
+            tracking_curve_goals: 200,
+            validation_shuttle_trials: 0,
+        }
     }
 }
 
@@ -337,6 +348,11 @@ impl TrainConfig {
                         must be ≥ 1, got 0"
                 .into());
         }
+        if self.log.validation_shuttle_trials > 0 && self.log.tracking_curve_goals == 0 {
+            return Err("log.validation_shuttle_trials is part of the checkpoint evals: log.tracking_curve_goals \
+                        must be ≥ 1, got 0"
+                .into());
+        }
         let a = &self.adaptation;
         at_least("adaptation.envs", a.envs as u64, 1)?;
         at_least("adaptation.iterations", a.iterations, 1)?;
@@ -466,6 +482,8 @@ mod tests {
         assert!(err("[locomotion]\nkeep_best = true\n").contains("locomotion.keep_best"));
         let e = err("[manipulation]\nkeep_best = true\n[log]\ntracking_curve_goals = 0\n");
         assert!(e.contains("manipulation.keep_best") && e.contains("log.tracking_curve_goals"), "{e}");
+        let e = err("[log]\ntracking_curve_goals = 0\nvalidation_shuttle_trials = 5\n");
+        assert!(e.contains("log.validation_shuttle_trials") && e.contains("log.tracking_curve_goals"), "{e}");
         let cfg = TrainConfig::from_toml("[manipulation]\nkeep_best = true\n", "t.toml").unwrap();
         assert!(cfg.manipulation.keep_best && !cfg.locomotion.keep_best);
         assert_eq!(TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap(), cfg);

@@ -585,12 +585,17 @@ where
             return Ok(());
         }
         let name = self.stage.name();
-        let Some((best, record)) = run.best_checkpoint(self.stage, KEEP_BEST_MAX_FALL_SHARE) else {
+        let Some((best, record)) = run.best_checkpoint(self.stage, KEEP_BEST_MAX_FALL_SHARE, KEEP_BEST_MAX_ERROR_M)
+        else {
             ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
             return Ok(());
         };
+        let shuttle = match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
+            (Some(done), Some(trials)) => format!("; validation shuttle {done}/{trials}"),
+            _ => String::new(),
+        };
         let what = format!(
-            "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall)",
+            "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall{shuttle})",
             record["iteration"],
             100.0 * record["mean_error_m"].as_f64().unwrap_or(f64::NAN),
             record["falls"],
@@ -610,6 +615,10 @@ where
 /// `keep_best` considers the checkpoints with at most this share of their eval's goals ending
 /// in a fall (issue 18's tracking target: ≤ 2 %).
 const KEEP_BEST_MAX_FALL_SHARE: f64 = 0.02;
+
+/// With validation shuttles, `keep_best` ranks by them the checkpoints whose tracking eval's
+/// mean error is at most this, m (issue 18's tracking target: 3 cm).
+const KEEP_BEST_MAX_ERROR_M: f64 = 0.03;
 
 /// A PPO stage (see [`run_stage`]).
 fn ppo_stage<E: VecEnv + Stats + Resumable>(

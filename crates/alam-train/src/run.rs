@@ -225,14 +225,23 @@ impl RunDir {
         Ok(())
     }
 
-    /// The stage's checkpoint (periodic or final) whose [`CHECKPOINT_EVAL`] has the lowest
-    /// `mean_error_m` among those with at most `max_fall_share` of their goals ending in a
-    /// fall, the later of equals, with that record; where none qualifies, the one with the
-    /// fewest falls (then the lowest error); None where no checkpoint holds a record.
-    pub fn best_checkpoint(&self, stage: Stage, max_fall_share: f64) -> Option<(PathBuf, Value)> {
+    /// The stage's checkpoint (periodic or final) whose [`CHECKPOINT_EVAL`] is best, with that
+    /// record: of those with at most `max_fall_share` of their goals ending in a fall, the one
+    /// with the most validation shuttles completed (then the most mean touches) among those
+    /// whose record has a shuttle and `mean_error_m` ≤ `shuttle_max_error_m`, else the lowest
+    /// `mean_error_m`, the later of equals; where none qualifies, the one with the fewest falls
+    /// (then the lowest error); None where no checkpoint holds a record.
+    pub fn best_checkpoint(
+        &self,
+        stage: Stage,
+        max_fall_share: f64,
+        shuttle_max_error_m: f64,
+    ) -> Option<(PathBuf, Value)> {
+        use std::cmp::Reverse;
         let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
-        // Ordered by (disqualified, falls if disqualified, error, later first).
-        type Rank = (bool, u64, f64, std::cmp::Reverse<u64>);
+        // Ordered by (tier: 0 shuttle-ranked, 1 by error, 2 too many falls; falls if tier 2;
+        // shuttles completed; mean touches, negated; error; later first).
+        type Rank = (u8, u64, Reverse<u64>, f64, f64, Reverse<u64>);
         let mut best: Option<(Rank, PathBuf, Value)> = None;
         for e in entries.filter_map(|e| e.ok()) {
             let name = e.file_name().to_string_lossy().into_owned();
@@ -249,8 +258,16 @@ impl RunDir {
             ) else {
                 continue;
             };
-            let out = falls as f64 > max_fall_share * goals as f64;
-            let key = (out, if out { falls } else { 0 }, error, std::cmp::Reverse(iteration));
+            let shuttle = (record["shuttle_completed"].as_u64(), record["shuttle_mean_touches"].as_f64());
+            let key = if falls as f64 > max_fall_share * goals as f64 {
+                (2, falls, Reverse(0), 0.0, error, Reverse(iteration))
+            } else if let (Some(completed), Some(touches)) = shuttle
+                && error <= shuttle_max_error_m
+            {
+                (0, 0, Reverse(completed), -touches, error, Reverse(iteration))
+            } else {
+                (1, 0, Reverse(0), 0.0, error, Reverse(iteration))
+            };
             if best.as_ref().is_none_or(|(k, ..)| key.partial_cmp(k) == Some(std::cmp::Ordering::Less)) {
                 best = Some((key, e.path(), record));
             }
@@ -343,6 +360,15 @@ mod tests {
         }
     }
 
+    /// Adds a validation shuttle's `completed` trials and mean touches to a checkpoint's record.
+    fn with_shuttle(dir: &Path, completed: u64, touches: f64) {
+        let path = dir.join(CHECKPOINT_EVAL);
+        let mut record: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        record["shuttle_completed"] = completed.into();
+        record["shuttle_mean_touches"] = touches.into();
+        std::fs::write(path, record.to_string()).unwrap();
+    }
+
     #[test]
     fn the_best_checkpoint_is_the_lowest_error_within_the_fall_share_and_becomes_final() {
         let run = RunDir::new(std::env::temp_dir().join(format!("alam-best-{}", std::process::id())));
@@ -354,21 +380,46 @@ mod tests {
         checkpoint(&run.checkpoint(stage, 200), "200", None);
         checkpoint(&run.final_checkpoint(stage), "final", Some((250, 0.03, 0)));
         let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(100));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.05)), Some(150), "a looser share admits 150");
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.0)), Some(250), "no fall allowed: 50 or final");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(100));
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.05, 0.03)), Some(150), "a looser share admits 150");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.0, 0.03)), Some(250), "no fall allowed: 50 or final");
         checkpoint(&run.checkpoint(stage, 300), "300", Some((300, 0.02, 2)));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(300), "of equal errors the later");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(300), "of equal errors the later");
 
-        let (best, _) = run.best_checkpoint(stage, 0.02).unwrap();
+        let (best, _) = run.best_checkpoint(stage, 0.02, 0.03).unwrap();
         run.promote_to_final(stage, &best).unwrap();
         let read = |dir: PathBuf, file: &str| std::fs::read_to_string(dir.join(file)).ok();
         assert_eq!(read(run.final_checkpoint(stage), "model.bpk").as_deref(), Some("300"));
         assert_eq!(read(run.final_checkpoint(stage), ENV_STATE), None, "no env state in final");
         assert_eq!(read(run.last_checkpoint(stage), "model.bpk").as_deref(), Some("final"));
         assert!(run.stage_finished(stage));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02)), Some(300), "last/ is not a candidate");
-        assert_eq!(run.best_checkpoint(Stage::Locomotion, 0.02).map(|(p, _)| p), None);
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(300), "last/ is not a candidate");
+        assert_eq!(run.best_checkpoint(Stage::Locomotion, 0.02, 0.03).map(|(p, _)| p), None);
+        std::fs::remove_dir_all(&run.path).unwrap();
+    }
+
+    #[test]
+    fn with_validation_shuttles_the_most_completed_within_the_error_bound_is_best() {
+        let run = RunDir::new(std::env::temp_dir().join(format!("alam-best-shuttle-{}", std::process::id())));
+        let _ = std::fs::remove_dir_all(&run.path);
+        let stage = Stage::Manipulation;
+        let at = |i: u64| run.checkpoint(stage, i);
+        for (i, error, falls, completed, touches) in [
+            (50, 0.050, 0, 5, 10.0), // every shuttle, but outside the error bound
+            (100, 0.025, 0, 4, 9.0),
+            (150, 0.028, 0, 4, 9.6),
+            (200, 0.020, 5, 5, 10.0), // 5 % of its goals fell
+            (250, 0.015, 0, 2, 7.0),
+        ] {
+            checkpoint(&at(i), &i.to_string(), Some((i, error, falls)));
+            with_shuttle(&at(i), completed, touches);
+        }
+        checkpoint(&run.final_checkpoint(stage), "final", Some((300, 0.010, 0))); // no shuttle
+        let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(150), "4 of 5, more touches");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.05, 0.03)), Some(200), "a looser share admits 200");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.06)), Some(50), "a looser bound admits 50");
+        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.01)), Some(300), "none within 1 cm: by error");
         std::fs::remove_dir_all(&run.path).unwrap();
     }
 }

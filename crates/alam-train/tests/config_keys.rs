@@ -112,6 +112,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_envs", Count),
     ("log.scene_seconds", Positive),
     ("log.tracking_curve_goals", Any),
+    ("log.validation_shuttle_trials", Any),
     ("deploy.manipulation_return_seconds", NonNegative),
     ("deploy.manipulation_command_limit", NonNegative),
     ("deploy.observed_goal_max_distance", NonNegative),
