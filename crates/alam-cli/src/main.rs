@@ -95,8 +95,9 @@ fn report(run: &std::path::Path, out: Option<PathBuf>) -> anyhow::Result<()> {
     }
     for p in &tracking {
         let cm = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
+        let shuttle = p.shuttle_completed.map_or(String::new(), |n| format!(", validation shuttles completed {n}"));
         println!(
-            "stage 3, iteration {} ({:.1}M env-steps): tracking error over {} goals: mean {}, median {}, falls {}",
+            "stage 3, iteration {} ({:.1}M env-steps): tracking error over {} goals: mean {}, median {}, falls {}{shuttle}",
             p.iteration,
             p.env_steps as f64 / 1e6,
             p.goals,
