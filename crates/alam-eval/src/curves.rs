@@ -171,3 +171,19 @@ pub fn write_report(points: &[FallPoint], out: &Path) -> Result<Vec<PathBuf>, Ev
     let png = crate::figures::fall_curve(points, out)?;
     Ok(vec![png, csv_path])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::EvalConfig;
+
+    #[test]
+    fn training_runs_the_validation_shuttle_the_experiments_ran_with_alam_eval() {
+        let file = include_str!("../../../experiments/stage3/symmetry/validation-shuttle.toml");
+        let cfg = EvalConfig::from_toml(file, "validation-shuttle.toml").unwrap();
+        assert_eq!(cfg.shuttle, validation_shuttle(5));
+        let eval = ShuttleConfig::default();
+        assert_ne!(cfg.shuttle.seed, eval.seed, "not alam eval's trials");
+        assert_ne!(cfg.shuttle.heading_spread_degrees, eval.heading_spread_degrees);
+    }
+}
