@@ -100,7 +100,7 @@ impl Progress for Bars {
         let evals = alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals).and_then(|mut record| {
             if c.shuttles > 0 {
                 let shuttle = alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?;
-                record.as_object_mut().expect("an object").extend(shuttle.as_object().expect("an object").clone());
+                record.as_object_mut().expect("checkpoint_tracking returns an object").extend(shuttle);
             }
             Ok(record)
         });

@@ -108,14 +108,19 @@ pub fn validation_shuttle(trials: usize) -> ShuttleConfig {
 
 /// The validation shuttle of a checkpoint's `policy`, as the fields training adds to its
 /// checkpoint eval record.
-pub fn checkpoint_shuttle(setup: &EvalSetup, policy: &dyn Policy, trials: usize) -> Result<Value, EvalError> {
+pub fn checkpoint_shuttle(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    trials: usize,
+) -> Result<serde_json::Map<String, Value>, EvalError> {
     let r = crate::shuttle::run(setup, policy, &validation_shuttle(trials), trials, None)?;
-    Ok(json!({
-        "shuttle_trials": trials,
-        "shuttle_completed": r.completed,
-        "shuttle_mean_touches": r.mean_touches,
-        "shuttle_mean_seconds": r.mean_total_seconds,
-    }))
+    let fields = [
+        ("shuttle_trials", json!(trials)),
+        ("shuttle_completed", json!(r.completed)),
+        ("shuttle_mean_touches", json!(r.mean_touches)),
+        ("shuttle_mean_seconds", json!(r.mean_total_seconds)),
+    ];
+    Ok(fields.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
 }
 
 /// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).
