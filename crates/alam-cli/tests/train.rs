@@ -434,6 +434,47 @@ fn a_killed_run_keeps_its_log_and_every_iteration_is_logged_once() {
     assert!(!out_dir.join("train.3.mcap").exists());
 }
 
+/// `manipulation.keep_best` survives a kill after stage 3's final checkpoint was written: the
+/// resume evaluates the final where its eval is missing and promotes the best checkpoint, as
+/// the uninterrupted run would have; resuming again changes nothing.
+#[test]
+fn a_run_killed_before_keep_best_chose_makes_the_choice_on_resume() {
+    let dir = scratch("keep-best-kill");
+    let cfg = std::fs::read_to_string(repo("configs/smoke.toml"))
+        .unwrap()
+        .replace("[manipulation]\n", "[manipulation]\nkeep_best = true\n")
+        .replace("validation_shuttle_trials = 1", "validation_shuttle_trials = 0");
+    assert!(cfg.contains("keep_best = true") && cfg.contains("validation_shuttle_trials = 0"));
+    let config = write(&dir, "keep-best.toml", &cfg);
+    let out_dir = dir.join("run");
+    ok(&alam(&["train", "--config", &config, "--out", out_dir.to_str().unwrap()]));
+    let stage = out_dir.join("manipulation");
+    let (fin, last, early) = (stage.join("final"), stage.join("last"), stage.join("iter_000002"));
+    let eval_of = |d: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("checkpoint_eval.json")).unwrap()).unwrap()
+    };
+    // Back to the moment the last iteration (4) was saved as final, before its eval and the
+    // choice, with iteration 2's eval made the best.
+    if last.is_dir() {
+        std::fs::remove_dir_all(&fin).unwrap();
+        std::fs::rename(&last, &fin).unwrap();
+    }
+    std::fs::remove_file(fin.join("checkpoint_eval.json")).unwrap();
+    let mut best = eval_of(&early);
+    best["mean_error_m"] = 0.0.into();
+    best["falls"] = 0.into();
+    std::fs::write(early.join("checkpoint_eval.json"), best.to_string()).unwrap();
+    for pass in ["resume", "resume again"] {
+        let out = alam(&["train", "--out", out_dir.to_str().unwrap(), "--resume"]);
+        ok(&out);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("keep_best: final is iteration 2"), "{pass}: {stderr}");
+        assert_eq!(eval_of(&fin)["iteration"], 2, "{pass}: final is the best checkpoint");
+        assert_eq!(eval_of(&last)["iteration"], 4, "{pass}: last is the last iteration, evaluated");
+        assert_eq!(std::fs::read(fin.join("model.bpk")).unwrap(), std::fs::read(early.join("model.bpk")).unwrap());
+    }
+}
+
 /// Stage 1 learns on the Go1: over 60 iterations of 256 envs the mean step reward and the
 /// episode length at least double (measured: 4.4× and 6.1×; 23 s in release). The summed reward clipped at zero, no curriculum and episodes starting at zero
 /// keep the figures comparable across changes of the default.

@@ -272,6 +272,7 @@ fn train_on_current_pool(
     let mut outcome = TrainOutcome::Finished;
     for stage in stages {
         if run.stage_finished(stage) {
+            finish_killed_keep_best(&mut ctx, stage)?;
             ctx.say(&format!("{}: finished earlier, skipped", stage.name()));
             continue;
         }
@@ -579,37 +580,70 @@ where
         ctx.checkpoint_eval(SavedCheckpoint { stage, iteration, env_steps, dir, runs_on })
     }
 
-    /// `keep_best`: the checkpoint with the best eval becomes `final`.
     fn finished(&self, ctx: &mut Context, run: &RunDir) -> Result<(), TrainError> {
-        if !self.s.keep_best {
-            return Ok(());
-        }
-        let name = self.stage.name();
-        let Some((best, record)) = run.best_checkpoint(self.stage, KEEP_BEST_MAX_FALL_SHARE, KEEP_BEST_MAX_ERROR_M)
-        else {
-            ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
-            return Ok(());
-        };
-        let shuttle = match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
-            (Some(done), Some(trials)) => format!("; validation shuttle {done}/{trials}"),
-            _ => String::new(),
-        };
-        let what = format!(
-            "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall{shuttle})",
-            record["iteration"],
-            100.0 * record["mean_error_m"].as_f64().unwrap_or(f64::NAN),
-            record["falls"],
-            record["goals"]
-        );
-        if best == run.final_checkpoint(self.stage) {
-            ctx.say(&format!("{name}: keep_best: the last iteration is the best checkpoint, {what}"));
-        } else {
-            run.promote_to_final(self.stage, &best)?;
-            let last = run.last_checkpoint(self.stage);
-            ctx.say(&format!("{name}: keep_best: final is {what}; the last iteration is in {}", last.display()));
-        }
-        Ok(())
+        if self.s.keep_best { keep_best(ctx, self.stage, run) } else { Ok(()) }
     }
+}
+
+/// `keep_best`: the checkpoint with the best eval becomes `final`. Idempotent: a final that
+/// already is the best checkpoint's copy stays, so a run killed before or during the promotion
+/// finishes it when resumed ([`finish_killed_keep_best`]).
+fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainError> {
+    let name = stage.name();
+    let Some((best, record)) = run.best_checkpoint(stage, KEEP_BEST_MAX_FALL_SHARE, KEEP_BEST_MAX_ERROR_M) else {
+        ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
+        return Ok(());
+    };
+    let shuttle = match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
+        (Some(done), Some(trials)) => format!("; validation shuttle {done}/{trials}"),
+        _ => String::new(),
+    };
+    let what = format!(
+        "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall{shuttle})",
+        record["iteration"],
+        100.0 * record["mean_error_m"].as_f64().unwrap_or(f64::NAN),
+        record["falls"],
+        record["goals"]
+    );
+    let (fin, last) = (run.final_checkpoint(stage), run.last_checkpoint(stage));
+    let final_record =
+        std::fs::read(fin.join(CHECKPOINT_EVAL)).ok().and_then(|b| serde_json::from_slice::<Value>(&b).ok());
+    let final_is_best = final_record.is_some_and(|r| r["iteration"] == record["iteration"]);
+    if !final_is_best {
+        run.promote_to_final(stage, &best)?;
+    }
+    if last.is_dir() {
+        ctx.say(&format!("{name}: keep_best: final is {what}; the last iteration is in {}", last.display()));
+    } else {
+        ctx.say(&format!("{name}: keep_best: the last iteration is the best checkpoint, {what}"));
+    }
+    Ok(())
+}
+
+/// A stage found finished on resume: where `keep_best` is on and the run was killed after its
+/// final checkpoint was written but before the choice (the final's eval, the promotion), does
+/// what is left of them.
+fn finish_killed_keep_best(ctx: &mut Context, stage: Stage) -> Result<(), TrainError> {
+    let s = match stage {
+        Stage::Locomotion => &ctx.cfg.locomotion,
+        Stage::Manipulation => &ctx.cfg.manipulation,
+        Stage::Adaptation => return Ok(()),
+    };
+    if !s.keep_best {
+        return Ok(());
+    }
+    let (run, src) = (ctx.opts.run.clone(), source_run(ctx));
+    let fin = run.final_checkpoint(stage);
+    let last = run.last_checkpoint(stage);
+    if !fin.join(CHECKPOINT_EVAL).is_file() && !last.is_dir() {
+        let (iteration, batch) = (s.iterations, (s.envs * s.ppo.steps_per_env) as u64);
+        let loco = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
+        let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
+        let runs_on = (stage == Stage::Manipulation).then_some((loco.as_path(), adapt.as_path()));
+        let dir = fin.as_path();
+        ctx.checkpoint_eval(SavedCheckpoint { stage, iteration, env_steps: iteration * batch, dir, runs_on })?;
+    }
+    keep_best(ctx, stage, &run)
 }
 
 /// `keep_best` considers the checkpoints with at most this share of their eval's goals ending
