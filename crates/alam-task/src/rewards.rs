@@ -434,6 +434,21 @@ pub fn naive_feet_air_time(r: &RewardInput) -> f32 {
         .sum()
 }
 
+/// The base command counts as zero for [`stand_feet_motion`] below this norm (legged_gym's
+/// `stand_still` threshold).
+pub const STAND_COMMAND_NORM: f32 = 0.1;
+
+/// Ours, not in Table 2: while the base command is zero (‖c‖ < [`STAND_COMMAND_NORM`]), Σ of the
+/// locomotion feet's horizontal speeds. Stepping in place is what walks the base away in §4.2's
+/// stand; legged_gym's `stand_still` charges the joints' distance from the default pose
+/// instead, which a three-leg stance cannot keep.
+pub fn stand_feet_motion(r: &RewardInput) -> f32 {
+    if Vector3::from(r.command).norm() >= STAND_COMMAND_NORM {
+        return 0.0;
+    }
+    (0..NUM_LEGS).filter(|&l| locomotion_foot(r, l)).map(|l| r.state.foot_vel_world[l].xy().norm()).sum()
+}
+
 // ---- Table 3: manipulation & base command ----
 
 /// Goal position tracking: exp(−‖G_B − r̂_B‖/σ1), the manipulation foot's distance to the goal.
@@ -550,6 +565,8 @@ const LOCOMOTION_COMMON: &[Term] = &[
     t("manipulation_foot_contact", 0.0, manipulation_foot_contact).from(OURS),
     // Not in Table 2 (weight 0: the paper's set).
     t("base_height", 0.0, base_height).from(OURS).with("base_height_target"),
+    // Not in Table 2 (weight 0: the paper's set).
+    t("stand_feet_motion", 0.0, stand_feet_motion).from(OURS),
 ];
 
 /// The paper's balance rewards (w_Mg 0.5, w_A 0.2).
