@@ -620,27 +620,21 @@ fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainE
     Ok(())
 }
 
-/// A stage found finished on resume: where `keep_best` is on and the run was killed after its
-/// final checkpoint was written but before the choice (the final's eval, the promotion), does
-/// what is left of them.
+/// Stage 3 found finished on resume: where `keep_best` is on (stage 3's only) and the run was
+/// killed after the final checkpoint was written but before the choice (the final's eval, the
+/// promotion), does what is left of them.
 fn finish_killed_keep_best(ctx: &mut Context, stage: Stage) -> Result<(), TrainError> {
-    let s = match stage {
-        Stage::Locomotion => &ctx.cfg.locomotion,
-        Stage::Manipulation => &ctx.cfg.manipulation,
-        Stage::Adaptation => return Ok(()),
-    };
-    if !s.keep_best {
+    let s = &ctx.cfg.manipulation;
+    if stage != Stage::Manipulation || !s.keep_best {
         return Ok(());
     }
     let (run, src) = (ctx.opts.run.clone(), source_run(ctx));
     let fin = run.final_checkpoint(stage);
-    let last = run.last_checkpoint(stage);
-    if !fin.join(CHECKPOINT_EVAL).is_file() && !last.is_dir() {
+    if !fin.join(CHECKPOINT_EVAL).is_file() && !run.last_checkpoint(stage).is_dir() {
         let (iteration, batch) = (s.iterations, (s.envs * s.ppo.steps_per_env) as u64);
         let loco = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
         let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
-        let runs_on = (stage == Stage::Manipulation).then_some((loco.as_path(), adapt.as_path()));
-        let dir = fin.as_path();
+        let (dir, runs_on) = (fin.as_path(), Some((loco.as_path(), adapt.as_path())));
         ctx.checkpoint_eval(SavedCheckpoint { stage, iteration, env_steps: iteration * batch, dir, runs_on })?;
     }
     keep_best(ctx, stage, &run)
