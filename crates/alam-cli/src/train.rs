@@ -107,14 +107,7 @@ impl Progress for Bars {
         match evals {
             Ok(record) => {
                 let cm = |k: &str| record[k].as_f64().map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
-                let shuttle = match record["shuttle_completed"].as_u64() {
-                    Some(done) => format!(
-                        "; validation shuttle {done}/{} (mean touches {:.1})",
-                        c.shuttles,
-                        record["shuttle_mean_touches"].as_f64().unwrap_or(f64::NAN)
-                    ),
-                    None => String::new(),
-                };
+                let shuttle = alam_train::run::validation_shuttle_summary(&record);
                 let text = format!(
                     "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}{shuttle}",
                     saved.stage.name(),

@@ -161,6 +161,9 @@ impl TaskConfig {
         pos("goals.resample_seconds", self.goals.resample_seconds)?;
         range("goals.height", self.goals.height)?;
         pos("goals.touch_distance", self.goals.touch_distance)?;
+        pos("goals.moving_max_distance", self.goals.moving_max_distance)?;
+        non_negative("goals.moving_amplitude", self.goals.moving_amplitude)?;
+        range("goals.moving_frequency", self.goals.moving_frequency)?;
         let c = &self.commands;
         for (k, r) in [("lin_vel_x", c.lin_vel_x), ("lin_vel_y", c.lin_vel_y), ("yaw_rate", c.yaw_rate)] {
             range(&format!("commands.{k}"), r)?;
@@ -170,6 +173,7 @@ impl TaskConfig {
             ("p_all_locomotion", self.p_all_locomotion),
             ("commands.zero_probability", c.zero_probability),
             ("goals.touch_and_go", self.goals.touch_and_go),
+            ("goals.moving", self.goals.moving),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{k} must be in [0, 1], got {p}"));

@@ -22,11 +22,49 @@ pub struct GoalSampling {
     pub touch_and_go: f32,
     /// How near (m) the foot must come to touch a touch-and-go goal (§4.4's 0.05 m).
     pub touch_distance: f32,
+    /// Share of the goals that move, as §4.2's stand's goal does (ours; 0: every goal stays
+    /// where it was drawn, the paper's reading): drawn within `moving_max_distance` of the
+    /// trunk, then swept along each axis by a sinusoid (see [`GoalMotion`]).
+    pub moving: f32,
+    /// Largest horizontal distance of a moving goal's centre from the trunk, m.
+    pub moving_max_distance: f32,
+    /// Largest sweep of a moving goal about its centre along x and y, m (half of it along z).
+    pub moving_amplitude: f32,
+    /// Range of a moving goal's angular frequencies, rad/s.
+    pub moving_frequency: [f32; 2],
 }
 
 impl Default for GoalSampling {
     fn default() -> Self {
-        Self { max_distance: 2.0, height: [0.05, 0.5], resample_seconds: 5.0, touch_and_go: 0.0, touch_distance: 0.05 }
+        Self {
+            max_distance: 2.0,
+            height: [0.05, 0.5],
+            resample_seconds: 5.0,
+            touch_and_go: 0.0,
+            touch_distance: 0.05,
+            moving: 0.0,
+            moving_max_distance: 0.5,
+            moving_amplitude: 0.15,
+            moving_frequency: [0.2, 0.6],
+        }
+    }
+}
+
+/// A moving training goal: `centre + a ⊙ sin(ω t + φ)` per axis, its height kept in the range.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalMotion {
+    centre: Vector3<f32>,
+    amplitude: Vector3<f32>,
+    frequency: Vector3<f32>,
+    phase: Vector3<f32>,
+}
+
+impl GoalMotion {
+    /// The goal (world frame) `t` s after the draw, its height clamped to `height`.
+    pub fn at(&self, t: f32, height: [f32; 2]) -> Vector3<f32> {
+        let s = Vector3::from_fn(|k, _| self.amplitude[k] * (self.frequency[k] * t + self.phase[k]).sin());
+        let g = self.centre + s;
+        Vector3::new(g.x, g.y, g.z.clamp(height[0], height[1]))
     }
 }
 
@@ -41,6 +79,28 @@ impl GoalSampling {
             self.height[0]
         };
         Vector3::new(base_xy[0] + r * a.cos(), base_xy[1] + r * a.sin(), z)
+    }
+
+    /// A moving goal about `base_xy`, or None without a draw while `moving` is 0.
+    pub fn draw_motion(&self, rng: &mut impl Rng, base_xy: [f32; 2]) -> Option<GoalMotion> {
+        if self.moving <= 0.0 || rng.random::<f32>() >= self.moving {
+            return None;
+        }
+        let near = Self { max_distance: self.moving_max_distance, ..self.clone() };
+        let centre = near.sample(rng, base_xy);
+        let [lo, hi] = self.moving_frequency;
+        let a = self.moving_amplitude;
+        let mut draw = |scale: f32| {
+            let f = if lo < hi { rng.random_range(lo..hi) } else { lo };
+            (scale * a * rng.random::<f32>(), f, rng.random_range(0.0..TAU))
+        };
+        let (x, y, z) = (draw(1.0), draw(1.0), draw(0.5));
+        Some(GoalMotion {
+            centre,
+            amplitude: Vector3::new(x.0, y.0, z.0),
+            frequency: Vector3::new(x.1, y.1, z.1),
+            phase: Vector3::new(x.2, y.2, z.2),
+        })
     }
 
     /// Whether a newly drawn goal is touch-and-go; draws nothing while `touch_and_go` is 0.

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::actions::{compose_targets, manipulation_targets, select_locomotion_action};
 use crate::config::TaskConfig;
 use crate::geometry::{LegStates, ReachSphere};
+use crate::goals::GoalMotion;
 use crate::legs::{LegSelector, leg_states};
 use crate::obs::{ObsLayout, ObsWriter, leg_state_values, uniform_pm1, write_proprioception};
 use crate::rewards::{self, GoalInput};
@@ -31,6 +32,9 @@ struct ManipulationEpisode {
     /// The goal is replaced once the foot touches it (`goals.touch_and_go`).
     #[serde(default)]
     touch_and_go: bool,
+    /// The goal moves along this path (`goals.moving`); None: it stays where it was drawn.
+    #[serde(default)]
+    motion: Option<GoalMotion>,
     selector: LegSelector,
     manipulation_leg: usize,
     legs: LegStates,
@@ -103,6 +107,7 @@ impl ManipulationTask {
             goal_timer: 0.0,
             fixed_goal: false,
             touch_and_go: false,
+            motion: None,
             selector: selector.clone(),
             manipulation_leg: 0,
             legs: [true; NUM_LEGS],
@@ -164,6 +169,7 @@ impl ManipulationTask {
         let (e, s) = (&mut envs[i], sim.state(i));
         e.goal_world = goal;
         e.fixed_goal = true;
+        e.motion = None;
         // A new goal picks its leg afresh; hysteresis only steadies the choice for one goal.
         e.selector.reset();
         update_leg(e, s, kinematics, cfg, 0.0);
@@ -177,6 +183,7 @@ impl ManipulationTask {
         let (e, s) = (&mut envs[i], sim.state(i));
         e.goal_world = goal;
         e.fixed_goal = true;
+        e.motion = None;
         update_leg(e, s, kinematics, cfg, 0.0);
         e.goal_distance = goal_distance(e, s);
     }
@@ -345,6 +352,8 @@ impl Scored<MANIPULATION_ACTIONS> for ManipulationEpisode {
         let touched = self.touch_and_go && goal_distance(self, s) < cfg.goals.touch_distance;
         if !self.fixed_goal && (self.goal_timer >= cfg.goals.resample_seconds || touched) {
             draw_goal(self, s, cfg);
+        } else if let Some(m) = &self.motion {
+            self.goal_world = m.at(self.goal_timer, cfg.goals.height);
         }
         update_leg(self, s, kin, cfg, dt);
         self.goal_distance = goal_distance(self, s);
@@ -353,8 +362,18 @@ impl Scored<MANIPULATION_ACTIONS> for ManipulationEpisode {
 
 /// A training goal about the robot where it stands, its timer restarted.
 fn draw_goal(e: &mut ManipulationEpisode, s: &RobotState, cfg: &TaskConfig) {
-    e.goal_world = cfg.goals.sample(&mut e.rng, [s.base_position.x, s.base_position.y]);
-    e.touch_and_go = cfg.goals.draw_touch_and_go(&mut e.rng);
+    let base_xy = [s.base_position.x, s.base_position.y];
+    e.motion = cfg.goals.draw_motion(&mut e.rng, base_xy);
+    match &e.motion {
+        Some(m) => {
+            e.goal_world = m.at(0.0, cfg.goals.height);
+            e.touch_and_go = false;
+        }
+        None => {
+            e.goal_world = cfg.goals.sample(&mut e.rng, base_xy);
+            e.touch_and_go = cfg.goals.draw_touch_and_go(&mut e.rng);
+        }
+    }
     e.goal_timer = 0.0;
 }
 

@@ -421,6 +421,43 @@ fn a_touch_and_go_goal_is_replaced_on_touch_and_a_held_one_stays() {
 }
 
 #[test]
+fn a_moving_goal_moves_smoothly_near_the_trunk_and_off_draws_nothing() {
+    let goals = |moving: f32, amplitude: f32| {
+        let mut cfg = quiet_config();
+        cfg.goals.moving = moving;
+        cfg.goals.moving_amplitude = amplitude;
+        let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
+        let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
+        let mut seen = vec![task.goal_world(0)];
+        for _ in 0..30 {
+            task.command(&[0.0; 2 * MANIPULATION_ACTIONS], &mut loco_obs);
+            task.step(&[0.0; 24]);
+            seen.push(task.goal_world(0));
+        }
+        let cfg = task.config().clone();
+        let dt = cfg.policy_dt();
+        (seen, cfg, dt)
+    };
+    let (held, _, _) = goals(0.0, 0.15);
+    assert!(held.windows(2).all(|w| w[0] == w[1]), "{held:?}");
+    // Off draws nothing: the same goals whatever the sweep.
+    assert_eq!(held, goals(0.0, 0.3).0);
+    let (moving, cfg, dt) = goals(1.0, 0.15);
+    let g = &cfg.goals;
+    // Each axis moves at most a·ω per second (half the sweep along z).
+    let step_bound = (2.0 * 0.15f32.powi(2) + 0.075f32.powi(2)).sqrt() * g.moving_frequency[1] * dt * 1.01;
+    for w in moving.windows(2) {
+        let d = (w[1] - w[0]).norm();
+        assert!(d > 0.0 && d <= step_bound, "a step of {d} m (bound {step_bound}): {moving:?}");
+    }
+    for p in &moving {
+        assert!((g.height[0]..=g.height[1]).contains(&p.z), "{p:?}");
+        // The robot barely moves under zero actions: the goal stays near where it stood.
+        assert!(p.xy().norm() <= g.moving_max_distance + 0.15 * 2f32.sqrt() + 0.2, "{p:?}");
+    }
+}
+
+#[test]
 fn goal_progress_sums_to_the_distance_the_foot_closed() {
     let mut cfg = quiet_config();
     cfg.manipulation_rewards.weights.insert("goal_progress".into(), 1.0);

@@ -87,6 +87,11 @@ impl PpoStageConfig {
     pub fn std_ceiling(&self, progress: f32) -> Option<f32> {
         self.std_anneal.as_ref().and_then(|a| a.ceiling(self.ppo.network.init_std, progress))
     }
+
+    /// Env-steps per iteration: envs × steps per env.
+    pub fn batch(&self) -> u64 {
+        (self.envs * self.ppo.steps_per_env) as u64
+    }
 }
 
 /// A ceiling on the action std: none before `ramp` (fractions of the stage), then falling

@@ -27,7 +27,7 @@ use serde_json::Value;
 use crate::config::{AdaptationStageConfig, PpoStageConfig, TrainConfig};
 use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv, Resumable};
 use crate::metrics;
-use crate::run::{CHECKPOINT_EVAL, RunDir, Stage, read_env_state, write_env_state};
+use crate::run::{CHECKPOINT_EVAL, RunDir, Stage, read_env_state, validation_shuttle_summary, write_env_state};
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -494,7 +494,7 @@ impl<E, M, S> PpoLoop<'_, E, M, S> {
     }
 
     fn batch(&self) -> u64 {
-        (self.s.envs * self.s.ppo.steps_per_env) as u64
+        self.s.batch()
     }
 }
 
@@ -594,10 +594,7 @@ fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainE
         ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
         return Ok(());
     };
-    let shuttle = match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
-        (Some(done), Some(trials)) => format!("; validation shuttle {done}/{trials}"),
-        _ => String::new(),
-    };
+    let shuttle = validation_shuttle_summary(&record);
     let what = format!(
         "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall{shuttle})",
         record["iteration"],
@@ -606,9 +603,7 @@ fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainE
         record["goals"]
     );
     let (fin, last) = (run.final_checkpoint(stage), run.last_checkpoint(stage));
-    let final_record =
-        std::fs::read(fin.join(CHECKPOINT_EVAL)).ok().and_then(|b| serde_json::from_slice::<Value>(&b).ok());
-    let final_is_best = final_record.is_some_and(|r| r["iteration"] == record["iteration"]);
+    let final_is_best = RunDir::checkpoint_eval(&fin).is_some_and(|r| r["iteration"] == record["iteration"]);
     if !final_is_best {
         run.promote_to_final(stage, &best)?;
     }
@@ -631,7 +626,7 @@ fn finish_killed_keep_best(ctx: &mut Context, stage: Stage) -> Result<(), TrainE
     let (run, src) = (ctx.opts.run.clone(), source_run(ctx));
     let fin = run.final_checkpoint(stage);
     if !fin.join(CHECKPOINT_EVAL).is_file() && !run.last_checkpoint(stage).is_dir() {
-        let (iteration, batch) = (s.iterations, (s.envs * s.ppo.steps_per_env) as u64);
+        let (iteration, batch) = (s.iterations, s.batch());
         let loco = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
         let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
         let (dir, runs_on) = (fin.as_path(), Some((loco.as_path(), adapt.as_path())));

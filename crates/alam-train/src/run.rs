@@ -26,6 +26,17 @@ pub const ENV_STATE: &str = "envs.msgpack";
 /// `/train/manipulation/checkpoint_eval`), written into the checkpoint folder when one ran.
 pub const CHECKPOINT_EVAL: &str = "checkpoint_eval.json";
 
+/// The validation-shuttle part of a checkpoint eval's one-line summary ("" without one).
+pub fn validation_shuttle_summary(record: &Value) -> String {
+    match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
+        (Some(done), Some(trials)) => format!(
+            "; validation shuttle {done}/{trials} (mean touches {:.1})",
+            record["shuttle_mean_touches"].as_f64().unwrap_or(f64::NAN)
+        ),
+        _ => String::new(),
+    }
+}
+
 /// The tag an env-state file starts with: files of another layout are refused, not misread.
 const ENV_STATE_FORMAT: &str = "alam-envs-1";
 
@@ -225,6 +236,11 @@ impl RunDir {
         Ok(())
     }
 
+    /// The [`CHECKPOINT_EVAL`] record of the checkpoint folder `dir`, if it holds a readable one.
+    pub fn checkpoint_eval(dir: &Path) -> Option<Value> {
+        serde_json::from_slice(&std::fs::read(dir.join(CHECKPOINT_EVAL)).ok()?).ok()
+    }
+
     /// The stage's checkpoint (periodic or final) whose [`CHECKPOINT_EVAL`] is best, with that
     /// record: of those with at most `max_fall_share` of their goals ending in a fall, the one
     /// with the most validation shuttles completed (then the most mean touches) among those
@@ -248,8 +264,7 @@ impl RunDir {
             if name != "final" && !name.starts_with("iter_") {
                 continue;
             }
-            let Ok(bytes) = std::fs::read(e.path().join(CHECKPOINT_EVAL)) else { continue };
-            let Ok(record) = serde_json::from_slice::<Value>(&bytes) else { continue };
+            let Some(record) = Self::checkpoint_eval(&e.path()) else { continue };
             let (Some(error), Some(falls), Some(goals), Some(iteration)) = (
                 record["mean_error_m"].as_f64(),
                 record["falls"].as_u64(),
