@@ -174,6 +174,7 @@ impl TaskConfig {
             ("commands.zero_probability", c.zero_probability),
             ("goals.touch_and_go", self.goals.touch_and_go),
             ("goals.moving", self.goals.moving),
+            ("goals.moving_stand", self.goals.moving_stand),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{k} must be in [0, 1], got {p}"));

@@ -32,6 +32,9 @@ pub struct GoalSampling {
     pub moving_amplitude: f32,
     /// Range of a moving goal's angular frequencies, rad/s.
     pub moving_frequency: [f32; 2],
+    /// Share of the moving goals during which the base command is held at zero whatever a_cmd
+    /// asks, §4.2's stand (ours; 0: a_cmd always commands the base, the paper's reading).
+    pub moving_stand: f32,
 }
 
 impl Default for GoalSampling {
@@ -46,6 +49,7 @@ impl Default for GoalSampling {
             moving_max_distance: 0.5,
             moving_amplitude: 0.15,
             moving_frequency: [0.2, 0.6],
+            moving_stand: 0.0,
         }
     }
 }
@@ -53,6 +57,8 @@ impl Default for GoalSampling {
 /// A moving training goal: `centre + a ⊙ sin(ω t + φ)` per axis, its height kept in the range.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GoalMotion {
+    /// The base command is held at zero while this goal lasts (`moving_stand`).
+    pub stand: bool,
     centre: Vector3<f32>,
     amplitude: Vector3<f32>,
     frequency: Vector3<f32>,
@@ -95,7 +101,9 @@ impl GoalSampling {
             (scale * a * rng.random::<f32>(), f, rng.random_range(0.0..TAU))
         };
         let (x, y, z) = (draw(1.0), draw(1.0), draw(0.5));
+        let stand = self.moving_stand > 0.0 && rng.random::<f32>() < self.moving_stand;
         Some(GoalMotion {
+            stand,
             centre,
             amplitude: Vector3::new(x.0, y.0, z.0),
             frequency: Vector3::new(x.1, y.1, z.1),

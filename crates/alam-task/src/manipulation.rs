@@ -209,7 +209,7 @@ impl ManipulationTask {
     }
 
     /// Env `i`'s base command c in force (what a_cmd asked, or zero while
-    /// [`Self::set_zero_base_command`] holds), base frame.
+    /// [`Self::set_zero_base_command`] holds or a `goals.moving_stand` goal lasts), base frame.
     pub fn base_command(&self, i: usize) -> [f32; 3] {
         self.core.envs[i].command
     }
@@ -270,7 +270,8 @@ impl ManipulationTask {
                     let mut act = [0.0; MANIPULATION_ACTIONS];
                     act.copy_from_slice(a);
                     e.history.push_action(act);
-                    let asked = if zero_base_command {
+                    let stand = e.motion.is_some_and(|m| m.stand);
+                    let asked = if zero_base_command || stand {
                         [0.0; 3]
                     } else {
                         cfg.commands.command_from_action(&a[3..6], cfg.manipulation_command_limit)

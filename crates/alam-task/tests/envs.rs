@@ -458,6 +458,23 @@ fn a_moving_goal_moves_smoothly_near_the_trunk_and_off_draws_nothing() {
 }
 
 #[test]
+fn a_moving_stand_goal_holds_the_base_command_at_zero_whatever_a_cmd_asks() {
+    let command = |moving_stand: f32| {
+        let mut cfg = quiet_config();
+        cfg.goals.moving = 1.0;
+        cfg.goals.moving_stand = moving_stand;
+        let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
+        let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
+        let a: Vec<f32> =
+            (0..2 * MANIPULATION_ACTIONS).map(|k| if k % MANIPULATION_ACTIONS >= 3 { 0.8 } else { 0.0 }).collect();
+        task.command(&a, &mut loco_obs);
+        task.base_command(0)
+    };
+    assert_eq!(command(1.0), [0.0; 3]);
+    assert!(command(0.0).iter().all(|&c| c != 0.0), "{:?}", command(0.0));
+}
+
+#[test]
 fn goal_progress_sums_to_the_distance_the_foot_closed() {
     let mut cfg = quiet_config();
     cfg.manipulation_rewards.weights.insert("goal_progress".into(), 1.0);

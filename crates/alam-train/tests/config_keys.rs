@@ -70,6 +70,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.goals.moving_max_distance", Positive),
     ("task.goals.moving_amplitude", NonNegative),
     ("task.goals.moving_frequency", Range),
+    ("task.goals.moving_stand", Probability),
     ("task.reward_constants.sigma1", Positive),
     ("task.reward_constants.sigma2", Positive),
     ("task.reward_constants.sigma_g", Positive),
