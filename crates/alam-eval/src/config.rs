@@ -95,11 +95,16 @@ pub struct StandConfig {
     pub seconds: f32,
     /// The base "stayed put" if its horizontal displacement never exceeded this, m.
     pub stay_put_radius: f32,
+    /// Keep the goal "within the reachable region" (§4.2): its path's elevation about the hip
+    /// in `protocols::STAND_ELEVATION_REACHABLE`, inside every leg's soft joint limits. false:
+    /// alam's stand until 2026-12-24 (`STAND_ELEVATION_DRAWN`), up to hip height, a third to
+    /// half of it beyond the joint limits.
+    pub reachable: bool,
 }
 
 impl Default for StandConfig {
     fn default() -> Self {
-        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1 }
+        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1, reachable: true }
     }
 }
 

@@ -47,12 +47,6 @@ pub struct StandResult {
     pub trials: Vec<StandTrial>,
 }
 
-/// The moving goal of `leg` at `t` s, world frame, for a robot standing at `base` facing +x.
-fn goal_of(kin: &LegKinematics, base: Vector3<f32>, t: f32) -> Vector3<f32> {
-    let hip = kin.hip_position();
-    protocols::stand_path(base + hip, kin.max_reach(), hip.x.signum(), hip.y.signum(), t)
-}
-
 struct Track {
     base: Vector3<f32>,
     start_com: [f32; 2],
@@ -64,6 +58,7 @@ struct Track {
 
 struct Stand {
     kin: Vec<LegKinematics>,
+    reachable: bool,
     dt: f32,
     tracks: Vec<Track>,
 }
@@ -74,7 +69,7 @@ impl Trials for Stand {
         task.set_zero_base_command(true);
         for i in 0..task.num_envs() {
             let (base, com) = (task.sim().state(i).base_position, task.sim().state(i).com_world);
-            task.set_goal(i, goal_of(&self.kin[(first + i) % 4], base, 0.0));
+            task.set_goal(i, base + protocols::stand_goal(&self.kin[(first + i) % 4], self.reachable, 0.0));
             let track = Track {
                 base,
                 start_com: [com.x, com.y],
@@ -101,7 +96,7 @@ impl Trials for Stand {
             let b = s.base_position - tr.base;
             tr.base_max = tr.base_max.max(b.x.hypot(b.y));
             tr.goal_distance.push(foot_and_distance(task, i).1);
-            task.move_goal(i, goal_of(&self.kin[(first + i) % 4], tr.base, t));
+            task.move_goal(i, tr.base + protocols::stand_goal(&self.kin[(first + i) % 4], self.reachable, t));
         }
         false
     }
@@ -116,7 +111,8 @@ pub fn run(
     mut scene: Option<&mut Scene>,
 ) -> Result<StandResult, EvalError> {
     let kin = (0..4).map(|l| LegKinematics::new(setup.model(), l)).collect();
-    let mut stand = Stand { kin, dt: setup.policy_dt(), tracks: Vec::with_capacity(cfg.trials) };
+    let mut stand =
+        Stand { kin, reachable: cfg.reachable, dt: setup.policy_dt(), tracks: Vec::with_capacity(cfg.trials) };
     run_batches(setup, policy, cfg.trials, batch, cfg.seed, cfg.seconds, scene.as_deref_mut(), &mut stand)?;
     let trials: Vec<StandTrial> = stand
         .tracks

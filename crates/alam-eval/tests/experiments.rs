@@ -78,7 +78,13 @@ fn a_goal_at_the_foot_is_touched_at_once_and_a_far_one_never() {
 fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
     let s = setup();
     let run = |radius| {
-        let cfg = alam_eval::config::StandConfig { seed: 0, trials: 4, seconds: 2.0, stay_put_radius: radius };
+        let cfg = alam_eval::config::StandConfig {
+            seed: 0,
+            trials: 4,
+            seconds: 2.0,
+            stay_put_radius: radius,
+            ..Default::default()
+        };
         stand::run(&s, &HoldStill, &cfg, 4, None).unwrap()
     };
     let r = run(0.15);

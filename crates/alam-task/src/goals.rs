@@ -2,6 +2,7 @@
 
 use std::f32::consts::{PI, TAU};
 
+use alam_robot::LegKinematics;
 use nalgebra::Vector3;
 use rand::{Rng, RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -165,13 +166,37 @@ pub mod protocols {
             .collect()
     }
 
-    /// §4.2: a goal moving continuously inside the reachable region of a leg whose hip is at
-    /// `hip` (world), radius `reach`: a slow Lissajous path at 70 % of the reach over the
-    /// quarter sphere on the leg's own side (`forward` +1 front / −1 rear, `side` +1 left /
-    /// −1 right), `t` seconds in.
-    pub fn stand_path(hip: Vector3<f32>, reach: f32, forward: f32, side: f32, t: f32) -> Vector3<f32> {
+    /// §4.2's path's elevation range about the hip, rad, "within the reachable region": at
+    /// 70 % of the reach every point of it is inside every leg's soft joint limits.
+    pub const STAND_ELEVATION_REACHABLE: [f32; 2] = [-0.9, -0.45];
+
+    /// The elevation range of alam's stand until 2026-12-24, rad: above −0.4 much of it lies
+    /// beyond the joint limits (a third to half of the path, by leg).
+    pub const STAND_ELEVATION_DRAWN: [f32; 2] = [-0.8, 0.2];
+
+    /// §4.2: a goal moving continuously about a leg whose hip is at `hip` (world), radius
+    /// `reach`: a slow Lissajous path at 70 % of the reach over the leg's own side (`forward`
+    /// +1 front / −1 rear, `side` +1 left / −1 right), azimuth 0–0.9 rad outward, elevation
+    /// over `elevation`, `t` seconds in.
+    pub fn stand_path(
+        hip: Vector3<f32>,
+        reach: f32,
+        forward: f32,
+        side: f32,
+        elevation: [f32; 2],
+        t: f32,
+    ) -> Vector3<f32> {
         let r = 0.7 * reach;
-        let (az, el) = (0.45 * (1.0 + (0.5 * t).sin()), -0.3 + 0.5 * (0.37 * t).sin());
+        let (mid, half) = (0.5 * (elevation[0] + elevation[1]), 0.5 * (elevation[1] - elevation[0]));
+        let (az, el) = (0.45 * (1.0 + (0.5 * t).sin()), mid + half * (0.37 * t).sin());
         hip + Vector3::new(forward * r * el.cos() * az.cos(), side * r * el.cos() * az.sin(), r * el.sin())
+    }
+
+    /// §4.2's goal of leg `kin` in the trunk frame, `t` seconds in: [`stand_path`] about its
+    /// hip over [`STAND_ELEVATION_REACHABLE`] where `reachable`, else [`STAND_ELEVATION_DRAWN`].
+    pub fn stand_goal(kin: &LegKinematics, reachable: bool, t: f32) -> Vector3<f32> {
+        let hip = kin.hip_position();
+        let elevation = if reachable { STAND_ELEVATION_REACHABLE } else { STAND_ELEVATION_DRAWN };
+        stand_path(hip, kin.max_reach(), hip.x.signum(), hip.y.signum(), elevation, t)
     }
 }

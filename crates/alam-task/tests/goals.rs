@@ -51,11 +51,32 @@ fn shuttle_radial_and_far_protocols_match_the_paper() {
 }
 
 #[test]
+fn the_reachable_stand_goal_lies_within_the_soft_joint_limits_and_the_drawn_one_does_not() {
+    let model = RobotModel::go1();
+    for leg in 0..4 {
+        let kin = LegKinematics::new(&model, leg);
+        let limits = kin.soft_limits(0.95);
+        let inside = |q: [f32; 3]| (0..3).all(|k| q[k] >= limits[k][0] && q[k] <= limits[k][1]);
+        let mut beyond = 0;
+        for k in 0..1000 {
+            let t = k as f32 * 0.02;
+            let q = kin.inverse_kinematics(protocols::stand_goal(&kin, true, t));
+            assert!(inside(q), "leg {leg}, t {t}: {q:?} outside {limits:?}");
+            if !inside(kin.inverse_kinematics(protocols::stand_goal(&kin, false, t))) {
+                beyond += 1;
+            }
+        }
+        assert!(beyond > 200, "leg {leg}: the drawn path is beyond the limits in only {beyond} of 1000 steps");
+    }
+}
+
+#[test]
 fn the_stand_path_stays_inside_the_reach_sphere() {
     let kin = LegKinematics::new(&RobotModel::go1(), 0);
     let hip = kin.hip_position() + Vector3::new(0.0, 0.0, 0.3);
     for k in 0..500 {
-        let g = protocols::stand_path(hip, kin.max_reach(), 1.0, -1.0, k as f32 * 0.02);
+        let g =
+            protocols::stand_path(hip, kin.max_reach(), 1.0, -1.0, protocols::STAND_ELEVATION_DRAWN, k as f32 * 0.02);
         assert!((g - hip).norm() <= kin.max_reach() + 1e-5);
         assert!(g.x >= hip.x - 1e-6 && g.y <= hip.y + 1e-6, "front-right quarter of the sphere");
     }
