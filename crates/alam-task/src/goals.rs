@@ -78,7 +78,12 @@ impl GoalMotion {
 impl GoalSampling {
     /// A goal (world frame) around `base_xy`, uniform over the disc's area and the height range.
     pub fn sample(&self, rng: &mut impl Rng, base_xy: [f32; 2]) -> Vector3<f32> {
-        let r = self.max_distance * rng.random::<f32>().sqrt();
+        self.sample_within(rng, base_xy, self.max_distance)
+    }
+
+    /// A goal uniform over the disc of radius `max_distance` about `base_xy` and the heights.
+    fn sample_within(&self, rng: &mut impl Rng, base_xy: [f32; 2], max_distance: f32) -> Vector3<f32> {
+        let r = max_distance * rng.random::<f32>().sqrt();
         let a = rng.random_range(0.0..TAU);
         let z = if self.height[0] < self.height[1] {
             rng.random_range(self.height[0]..self.height[1])
@@ -93,8 +98,7 @@ impl GoalSampling {
         if self.moving <= 0.0 || rng.random::<f32>() >= self.moving {
             return None;
         }
-        let near = Self { max_distance: self.moving_max_distance, ..self.clone() };
-        let centre = near.sample(rng, base_xy);
+        let centre = self.sample_within(rng, base_xy, self.moving_max_distance);
         let [lo, hi] = self.moving_frequency;
         let a = self.moving_amplitude;
         let mut draw = |scale: f32| {

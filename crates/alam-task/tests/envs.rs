@@ -395,6 +395,19 @@ fn a_capped_goal_observation_keeps_direction_and_height_and_leaves_near_goals_al
     assert_eq!(alam_task::manipulation::observed_goal(far, 0.0), far);
 }
 
+/// Env 0's goal before and after each of `steps` steps of zero actions, two manipulation envs.
+fn goals_under_zero_actions(cfg: TaskConfig, steps: usize) -> Vec<Vector3<f32>> {
+    let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
+    let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
+    let mut seen = vec![task.goal_world(0)];
+    for _ in 0..steps {
+        task.command(&[0.0; 2 * MANIPULATION_ACTIONS], &mut loco_obs);
+        task.step(&[0.0; 24]);
+        seen.push(task.goal_world(0));
+    }
+    seen
+}
+
 #[test]
 fn a_touch_and_go_goal_is_replaced_on_touch_and_a_held_one_stays() {
     // Every goal within reach of the "touch" (10 m): touch-and-go goals change every step.
@@ -402,15 +415,7 @@ fn a_touch_and_go_goal_is_replaced_on_touch_and_a_held_one_stays() {
         let mut cfg = quiet_config();
         cfg.goals.touch_and_go = touch_and_go;
         cfg.goals.touch_distance = touch_distance;
-        let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
-        let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
-        let mut seen = vec![task.goal_world(0)];
-        for _ in 0..3 {
-            task.command(&[0.0; 2 * MANIPULATION_ACTIONS], &mut loco_obs);
-            task.step(&[0.0; 24]);
-            seen.push(task.goal_world(0));
-        }
-        seen
+        goals_under_zero_actions(cfg, 3)
     };
     let held = goals(0.0, 10.0);
     assert!(held.windows(2).all(|w| w[0] == w[1]), "{held:?}");
@@ -426,17 +431,8 @@ fn a_moving_goal_moves_smoothly_near_the_trunk_and_off_draws_nothing() {
         let mut cfg = quiet_config();
         cfg.goals.moving = moving;
         cfg.goals.moving_amplitude = amplitude;
-        let mut task = ManipulationTask::new(model(), cfg, 2, 4, Some(1)).unwrap();
-        let mut loco_obs = vec![0.0; 2 * ObsLayout::locomotion().size()];
-        let mut seen = vec![task.goal_world(0)];
-        for _ in 0..30 {
-            task.command(&[0.0; 2 * MANIPULATION_ACTIONS], &mut loco_obs);
-            task.step(&[0.0; 24]);
-            seen.push(task.goal_world(0));
-        }
-        let cfg = task.config().clone();
         let dt = cfg.policy_dt();
-        (seen, cfg, dt)
+        (goals_under_zero_actions(cfg.clone(), 30), cfg, dt)
     };
     let (held, _, _) = goals(0.0, 0.15);
     assert!(held.windows(2).all(|w| w[0] == w[1]), "{held:?}");
