@@ -333,8 +333,10 @@ fn draw_command(e: &mut LocomotionEpisode, cfg: &TaskConfig, from: [f32; 3]) {
 /// `commands.zero_probability` × `zero_share`.
 fn sample_command(rng: &mut EnvRng, cfg: &TaskConfig, zero_share: f32, speed_scale: f32) -> [f32; 3] {
     let c = &cfg.commands;
-    // No extra draw at the paper's 0, so its random streams stay as they were.
-    if c.zero_probability > 0.0 && rng.random::<f32>() < c.zero_probability * zero_share {
+    // No extra draw while the share in force is 0 (the paper's 0, or before the curriculum's
+    // zero_command_ramp), so the random streams stay as they were until zeros are drawn.
+    let p = c.zero_probability * zero_share;
+    if p > 0.0 && rng.random::<f32>() < p {
         return [0.0; 3];
     }
     // Scaled after the draw: the same random streams whatever the scale.

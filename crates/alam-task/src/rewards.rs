@@ -434,16 +434,14 @@ pub fn naive_feet_air_time(r: &RewardInput) -> f32 {
         .sum()
 }
 
-/// The base command counts as zero for [`stand_feet_motion`] below this norm (legged_gym's
-/// `stand_still` threshold).
-pub const STAND_COMMAND_NORM: f32 = 0.1;
-
-/// Ours, not in Table 2: while the base command is zero (‖c‖ < [`STAND_COMMAND_NORM`]), Σ of the
-/// locomotion feet's horizontal speeds. Stepping in place is what walks the base away in §4.2's
-/// stand; legged_gym's `stand_still` charges the joints' distance from the default pose
-/// instead, which a three-leg stance cannot keep.
+/// Ours, not in Table 2: while the base command is zero (a zero draw of
+/// `commands.zero_probability`, or §4.2's stand), Σ of the locomotion feet's horizontal speeds.
+/// Stepping in place is what walks the base away in §4.2's stand; legged_gym's `stand_still`
+/// charges the joints' distance from the default pose instead, which a three-leg stance
+/// cannot keep. Exactly zero, not legged_gym's ‖c‖ < 0.1: the training ranges' own draws
+/// never give it, so the term is off wherever no zero is drawn.
 pub fn stand_feet_motion(r: &RewardInput) -> f32 {
-    if Vector3::from(r.command).norm() >= STAND_COMMAND_NORM {
+    if r.command != [0.0; 3] {
         return 0.0;
     }
     (0..NUM_LEGS).filter(|&l| locomotion_foot(r, l)).map(|l| r.state.foot_vel_world[l].xy().norm()).sum()

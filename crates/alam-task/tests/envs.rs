@@ -230,19 +230,22 @@ fn a_share_of_the_command_draws_is_zero_when_asked() {
     assert_eq!(zeros(1.0), 1.0);
     let share = zeros(0.3);
     assert!((0.2..0.4).contains(&share), "{share} of 320 draws zero, asked 0.3");
-    // Under a zero-command ramp: none before it, the full share after it.
-    let ramped = |progress: f32| {
+    // Under a zero-command ramp: none before it, the full share after it; a ramp of [1, 1]
+    // is on only past the stage's iterations (progress > 1: `extra_iterations`).
+    let ramped = |ramp: [f32; 2], progress: f32| {
         let mut cfg = TaskConfig { command_resample_seconds: 0.1, ..quiet_config() };
         cfg.commands.zero_probability = 1.0;
-        cfg.curriculum.zero_command_ramp = [0.5, 0.7];
+        cfg.curriculum.zero_command_ramp = ramp;
         let mut task = LocomotionTask::new(model(), cfg, 8, 3, Some(1)).unwrap().restarted_at(progress);
         for _ in 0..10 {
             task.step(&[0.0; 96]);
         }
         (0..8).filter(|&i| task.command(i) == [0.0; 3]).count()
     };
-    assert_eq!(ramped(0.2), 0);
-    assert_eq!(ramped(0.9), 8);
+    assert_eq!(ramped([0.5, 0.7], 0.2), 0);
+    assert_eq!(ramped([0.5, 0.7], 0.9), 8);
+    assert_eq!(ramped([1.0, 1.0], 0.99), 0);
+    assert_eq!(ramped([1.0, 1.0], 1.05), 8);
     // Under a speed ramp the commands are the ranges' draws scaled: within 0.3 × the ranges
     // before it, the same draws at full scale after it.
     let speeds = |progress: f32| {

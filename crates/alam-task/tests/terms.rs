@@ -485,8 +485,8 @@ fn stand_feet_motion_counts_the_locomotion_feet_at_zero_command_only() {
     let at = |legs, command| rewards::stand_feet_motion(&RewardInput { command, ..input(&s, legs, &k) });
     assert_close!(at(leg_states(None), [0.0; 3]), 0.76);
     // RR is the manipulation leg: FR, FL and RL count.
-    assert_close!(at(leg_states(Some(2)), [0.05, 0.0, 0.05]), 0.26);
-    assert_eq!(at(leg_states(None), [0.0, 0.0, 0.1]), 0.0, "a yaw command of 0.1 rad/s is not zero");
+    assert_close!(at(leg_states(Some(2)), [0.0; 3]), 0.26);
+    assert_eq!(at(leg_states(None), [0.05, 0.0, 0.05]), 0.0, "a drawn command near zero is not a zero command");
     assert_eq!(at(leg_states(None), [0.5, 0.0, 0.0]), 0.0);
     let term = rewards::locomotion_terms(Balance::Cof).into_iter().find(|t| t.name == "stand_feet_motion").unwrap();
     assert_eq!(term.weight, 0.0, "the paper's set has no such term");

@@ -47,8 +47,12 @@ pub enum ConfigError {
 pub struct PpoStageConfig {
     /// Parallel envs.
     pub envs: usize,
-    /// PPO iterations.
+    /// PPO iterations: the length of the stage's curricula (progress = iteration / iterations).
     pub iterations: u64,
+    /// More iterations after `iterations` (ours; 0: none), at progress past 1, where every
+    /// curriculum ramp is at its end and a ramp of [1, 1] (e.g.
+    /// `task.curriculum.zero_command_ramp`) is on for them alone.
+    pub extra_iterations: u64,
     /// Write a checkpoint every this many iterations (with the envs' whole state: a resumed
     /// run is identical to an uninterrupted one).
     pub save_every: u64,
@@ -73,6 +77,7 @@ impl Default for PpoStageConfig {
         Self {
             envs: 4096,
             iterations: 2000,
+            extra_iterations: 0,
             save_every: 100,
             normalize_observations: true,
             ppo: PpoConfig::default(),
@@ -86,6 +91,11 @@ impl PpoStageConfig {
     /// The ceiling on the action std at a fraction of the stage, if any.
     pub fn std_ceiling(&self, progress: f32) -> Option<f32> {
         self.std_anneal.as_ref().and_then(|a| a.ceiling(self.ppo.network.init_std, progress))
+    }
+
+    /// Iterations in all: `iterations` + `extra_iterations`.
+    pub fn total_iterations(&self) -> u64 {
+        self.iterations + self.extra_iterations
     }
 
     /// Env-steps per iteration: envs × steps per env.

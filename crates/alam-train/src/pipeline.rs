@@ -535,7 +535,7 @@ where
         let st = self.runner.iterate(&mut self.env);
         let ep = self.env.take_stats();
         self.windows.add(&ep.ended);
-        let (it, total, windows) = (self.runner.iteration, self.s.iterations, &self.windows);
+        let (it, total, windows) = (self.runner.iteration, self.s.total_iterations(), &self.windows);
         let name = self.stage.name();
         let env_steps = it * self.batch();
         let record = metrics::ppo_record(name, &st, &ep, windows, self.term_names, env_steps, self.policy_dt, schedule);
@@ -626,7 +626,7 @@ fn finish_killed_keep_best(ctx: &mut Context, stage: Stage) -> Result<(), TrainE
     let (run, src) = (ctx.opts.run.clone(), source_run(ctx));
     let fin = run.final_checkpoint(stage);
     if !fin.join(CHECKPOINT_EVAL).is_file() && !run.last_checkpoint(stage).is_dir() {
-        let (iteration, batch) = (s.iterations, s.batch());
+        let (iteration, batch) = (s.total_iterations(), s.batch());
         let loco = src.require_final(Stage::Locomotion).map_err(TrainError::Missing)?;
         let adapt = src.require_final(Stage::Adaptation).map_err(TrainError::Missing)?;
         let (dir, runs_on) = (fin.as_path(), Some((loco.as_path(), adapt.as_path())));
@@ -666,7 +666,7 @@ fn ppo_stage<E: VecEnv + Stats + Resumable>(
     let windows = BalanceWindows::new(BALANCE_WINDOW);
     let mut l = PpoLoop { stage, s, env, runner, windows, make_env, term_names, scene, runs_on, seed, policy_dt };
     let schema = metrics::ppo_schema(stage.name(), term_names);
-    run_stage(ctx, stage, s.iterations, s.save_every, &schema, &mut l)
+    run_stage(ctx, stage, s.total_iterations(), s.save_every, &schema, &mut l)
 }
 
 /// Stage 2's loop: the adaptation module φ regressing the frozen teacher's latent.

@@ -84,6 +84,7 @@ const RULES: &[(&str, Rule)] = &[
     ("task.manipulation_rewards.weights.*", Finite),
     ("*.envs", Count),
     ("*.iterations", Count),
+    ("*.extra_iterations", Any),
     ("*.save_every", Count),
     ("*.ppo.steps_per_env", Count),
     ("*.ppo.epochs", Count),

@@ -138,6 +138,36 @@ fn locomotion_on_one_thread_equals_locomotion_on_two() {
     assert_eq!(text(&runs[0], stage, "state.json"), text(&runs[1], stage, "state.json"), "state");
 }
 
+/// Records each locomotion iteration's zero-command share.
+struct ZeroShares(Vec<(u64, f64)>);
+impl Progress for ZeroShares {
+    fn iteration(&mut self, r: &IterationReport) {
+        if r.stage == Stage::Locomotion {
+            self.0.push((r.iteration, r.record["zero_command_scale"].as_f64().unwrap()));
+        }
+    }
+}
+
+#[test]
+fn extra_iterations_run_after_the_curriculum_with_its_end_ramps_on() {
+    let mut cfg = smoke();
+    cfg.locomotion.extra_iterations = 3;
+    cfg.task.commands.zero_probability = 0.5;
+    cfg.task.curriculum.zero_command_ramp = [1.0, 1.0];
+    let run = run_dir("extra");
+    run.prepare_fresh(&cfg, false).unwrap();
+    let opts = TrainOptions { only: Some((Stage::Locomotion, run.path.clone())), ..options(&run, Arc::default()) };
+    let mut shares = ZeroShares(Vec::new());
+    let model = Arc::new(alam_robot::RobotModel::go1());
+    assert_eq!(train(model, &cfg, &opts, &mut shares).unwrap(), TrainOutcome::Finished);
+    let n = cfg.locomotion.iterations;
+    // Iteration k (1-based) trains at progress (k − 1) / iterations: the ramp [1, 1] is on
+    // from the first extra iteration.
+    let expected: Vec<(u64, f64)> = (1..=n + 3).map(|k| (k, if k > n { 1.0 } else { 0.0 })).collect();
+    assert_eq!(shares.0, expected);
+    assert!(run.stage_finished(Stage::Locomotion));
+}
+
 #[test]
 fn the_std_ceiling_brings_the_action_std_down_to_its_final_value() {
     let model = Arc::new(alam_robot::RobotModel::go1());
