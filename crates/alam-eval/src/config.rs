@@ -100,11 +100,15 @@ pub struct StandConfig {
     /// alam's stand until 2026-12-24 (`STAND_ELEVATION_DRAWN`), up to hip height, a third to
     /// half of it beyond the joint limits.
     pub reachable: bool,
+    /// The foot–goal mean leaves out the first this many seconds, the foot's way up from its
+    /// stance to the moving goal (as §4.3's tracking error leaves out the way to its goal);
+    /// the whole trial's mean is reported beside it. 0: the whole trial (alam until 2026-12-24).
+    pub settle_seconds: f32,
 }
 
 impl Default for StandConfig {
     fn default() -> Self {
-        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1, reachable: true }
+        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1, reachable: true, settle_seconds: 2.0 }
     }
 }
 
@@ -284,6 +288,12 @@ impl EvalConfig {
         count("stand.trials", self.stand.trials)?;
         pos("stand.seconds", self.stand.seconds)?;
         pos("stand.stay_put_radius", self.stand.stay_put_radius)?;
+        if !(0.0..self.stand.seconds).contains(&self.stand.settle_seconds) {
+            return Err(format!(
+                "stand.settle_seconds must be in [0, stand.seconds), got {}",
+                self.stand.settle_seconds
+            ));
+        }
         count("tracking.goals", self.tracking.goals)?;
         pos("tracking.window_seconds", self.tracking.window_seconds)?;
         if !(self.tracking.settle_seconds.is_finite() && self.tracking.settle_seconds >= 0.0) {

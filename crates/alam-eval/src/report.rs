@@ -172,20 +172,22 @@ pub fn markdown(r: &Results) -> String {
         let _ = writeln!(w, "\n## Standing with a moving leg (§4.2, Fig. 4: `stand_com.png`, `stand_distance.png`)\n");
         let _ = writeln!(
             w,
-            "| trial | leg | CoM mean, cm | CoM max, cm | base max, cm | stayed put | fell | foot–goal mean, cm |"
+            "| trial | leg | CoM mean, cm | CoM max, cm | base max, cm | stayed put | fell | foot–goal mean after {} s, cm | foot–goal mean, whole trial, cm |",
+            s.settle_seconds
         );
-        let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
         for (k, t) in s.trials.iter().enumerate() {
             let _ = writeln!(
                 w,
-                "| {k} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {k} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 t.leg,
                 cm(Some(t.com_mean_distance_m)),
                 cm(Some(t.com_max_distance_m)),
                 cm(Some(t.base_max_displacement_m)),
                 t.stayed_put,
                 t.fell,
-                cm(t.mean_goal_distance_m)
+                cm(t.mean_goal_distance_m),
+                cm(t.mean_goal_distance_whole_m)
             );
         }
     }

@@ -28,13 +28,22 @@ pub struct StandTrial {
     pub base_max_displacement_m: f32,
     /// The base stayed within `stay_put_radius` and the robot did not fall.
     pub stayed_put: bool,
-    /// Mean distance from the manipulation foot to the moving goal, m (None: fell at once).
+    /// Mean distance from the manipulation foot to the moving goal after the first
+    /// `settle_seconds` (the foot's way up from its stance to the path), m (None: no step
+    /// after them).
     pub mean_goal_distance_m: Option<f32>,
+    /// The same over the whole trial, m (None: fell at once, or a results file from before).
+    #[serde(default)]
+    pub mean_goal_distance_whole_m: Option<f32>,
 }
 
 /// The experiment's result.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StandResult {
+    /// The foot–goal means of the trials leave out their first this many seconds (0 in
+    /// results files written before it was asked).
+    #[serde(default)]
+    pub settle_seconds: f32,
     /// Mean over trials of the CoM's mean distance from its start, m.
     pub com_mean_distance_m: f32,
     /// Largest CoM distance from its start over all trials, m.
@@ -63,13 +72,20 @@ struct Stand {
     tracks: Vec<Track>,
 }
 
+impl Stand {
+    /// Trial `k`'s goal `t` seconds in, in the world (its leg's path about the base's start).
+    fn goal(&self, k: usize, base: Vector3<f32>, t: f32) -> Vector3<f32> {
+        base + protocols::stand_goal(&self.kin[k % 4], self.reachable, t)
+    }
+}
+
 impl Trials for Stand {
     fn begin(&mut self, first: usize, agent: &mut dyn Agent) {
         let task = agent.task_mut();
         task.set_zero_base_command(true);
         for i in 0..task.num_envs() {
             let (base, com) = (task.sim().state(i).base_position, task.sim().state(i).com_world);
-            task.set_goal(i, base + protocols::stand_goal(&self.kin[(first + i) % 4], self.reachable, 0.0));
+            task.set_goal(i, self.goal(first + i, base, 0.0));
             let track = Track {
                 base,
                 start_com: [com.x, com.y],
@@ -96,7 +112,8 @@ impl Trials for Stand {
             let b = s.base_position - tr.base;
             tr.base_max = tr.base_max.max(b.x.hypot(b.y));
             tr.goal_distance.push(foot_and_distance(task, i).1);
-            task.move_goal(i, tr.base + protocols::stand_goal(&self.kin[(first + i) % 4], self.reachable, t));
+            let base = tr.base;
+            task.move_goal(i, self.goal(first + i, base, t));
         }
         false
     }
@@ -114,6 +131,7 @@ pub fn run(
     let mut stand =
         Stand { kin, reachable: cfg.reachable, dt: setup.policy_dt(), tracks: Vec::with_capacity(cfg.trials) };
     run_batches(setup, policy, cfg.trials, batch, cfg.seed, cfg.seconds, scene.as_deref_mut(), &mut stand)?;
+    let settled = (cfg.settle_seconds / setup.policy_dt()).round() as usize;
     let trials: Vec<StandTrial> = stand
         .tracks
         .into_iter()
@@ -127,7 +145,8 @@ pub fn run(
                 com_max_distance_m: d.iter().cloned().fold(0.0, f32::max),
                 base_max_displacement_m: tr.base_max,
                 stayed_put: !tr.fell && tr.base_max <= cfg.stay_put_radius,
-                mean_goal_distance_m: mean(&tr.goal_distance),
+                mean_goal_distance_m: tr.goal_distance.get(settled..).and_then(mean),
+                mean_goal_distance_whole_m: mean(&tr.goal_distance),
                 com_path: tr.path,
             }
         })
@@ -140,6 +159,7 @@ pub fn run(
         }
     }
     Ok(StandResult {
+        settle_seconds: cfg.settle_seconds,
         com_mean_distance_m: mean(&trials.iter().map(|t| t.com_mean_distance_m).collect::<Vec<_>>()).unwrap_or(0.0),
         com_max_distance_m: trials.iter().map(|t| t.com_max_distance_m).fold(0.0, f32::max),
         stayed_put: trials.iter().filter(|t| t.stayed_put).count(),

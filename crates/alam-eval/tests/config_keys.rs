@@ -21,6 +21,7 @@ const RULES: &[(&str, Rule)] = &[
     ("locomotion.hand_over_seconds", RangePositive),
     ("stand.seconds", Positive),
     ("stand.stay_put_radius", Positive),
+    ("stand.settle_seconds", NonNegative),
     ("tracking.goals", Count),
     ("tracking.settle_seconds", NonNegative),
     ("tracking.window_seconds", Positive),

@@ -83,6 +83,7 @@ fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
             trials: 4,
             seconds: 2.0,
             stay_put_radius: radius,
+            settle_seconds: 1.0,
             ..Default::default()
         };
         stand::run(&s, &HoldStill, &cfg, 4, None).unwrap()
@@ -103,8 +104,10 @@ fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
         let max = t.com_path.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f32::max);
         assert_eq!(max, t.com_max_distance_m);
         // The goal moves on 70 % of the reach sphere around the hip while the foot stands.
-        let d = t.mean_goal_distance_m.unwrap();
+        let (d, whole) = (t.mean_goal_distance_m.unwrap(), t.mean_goal_distance_whole_m.unwrap());
         assert!(d > 0.05 && d < 0.6, "{d}");
+        // The settled mean is the second half's: with the whole's it gives the first half's.
+        assert!(d != whole && (2.0 * whole - d) > 0.05, "{whole} over 2 s, {d} over the last 1 s");
     }
 }
 

@@ -86,6 +86,18 @@ impl LocomotionTask {
         seed: u64,
         threads: Option<usize>,
     ) -> Result<Self, TaskError> {
+        Self::begun_at(model, cfg, num_envs, seed, threads, Schedule::FULL)
+    }
+
+    /// [`Self::new`] with the first episodes begun under `schedule`.
+    fn begun_at(
+        model: Arc<RobotModel>,
+        cfg: TaskConfig,
+        num_envs: usize,
+        seed: u64,
+        threads: Option<usize>,
+        schedule: Schedule,
+    ) -> Result<Self, TaskError> {
         let spec = RewardSpec {
             terms: rewards::locomotion_terms(cfg.balance),
             weights: &cfg.locomotion_rewards,
@@ -110,7 +122,23 @@ impl LocomotionTask {
         })?;
         let soft_limits = std::array::from_fn(|l| core.kinematics[l].soft_limits(core.cfg.sim.soft_joint_limit));
         let task = Self { core, layout: ObsLayout::locomotion(), privileged, soft_limits, schedule: Schedule::FULL };
-        Ok(task.restarted_at_schedule(Schedule::FULL))
+        Ok(task.restarted_at_schedule(schedule))
+    }
+
+    /// Builds `num_envs` envs for training at `progress` of the stage (see [`Self::restarted_at`]).
+    /// The episodes [`Self::new`] begins are replaced at once; here they draw no zero command,
+    /// as no episode does while the curriculum holds the zero share at 0, so a key that is off
+    /// in the curriculum does not shift the random streams of a run from scratch.
+    pub fn for_training(
+        model: Arc<RobotModel>,
+        cfg: TaskConfig,
+        num_envs: usize,
+        seed: u64,
+        threads: Option<usize>,
+        progress: f32,
+    ) -> Result<Self, TaskError> {
+        let placeholder = Schedule { zero_command: 0.0, ..Schedule::FULL };
+        Ok(Self::begun_at(model, cfg, num_envs, seed, threads, placeholder)?.restarted_at(progress))
     }
 
     /// Sets the stage's training progress (iterations done / total, in [0, 1]): the

@@ -660,6 +660,33 @@ fn envs_restarted_mid_stage_begin_under_the_curriculum_there() {
 }
 
 #[test]
+fn a_zero_share_held_at_zero_leaves_a_training_runs_streams_as_without_zeros() {
+    // `zero_probability` 0.1 under `zero_command_ramp = [1, 1]` (zeros only after the stage's
+    // iterations): built for training before that point, the commands are those of
+    // `zero_probability = 0`, so the key does not move a run from scratch before it is on.
+    let commands = |p: f32, for_training: bool| {
+        let mut cfg = TaskConfig { command_resample_seconds: 0.1, ..quiet_config() };
+        cfg.commands.zero_probability = p;
+        cfg.curriculum.zero_command_ramp = [1.0, 1.0];
+        let mut task = if for_training {
+            LocomotionTask::for_training(model(), cfg, 8, 3, Some(1), 0.5).unwrap()
+        } else {
+            LocomotionTask::new(model(), cfg, 8, 3, Some(1)).unwrap().restarted_at(0.5)
+        };
+        let mut seen = Vec::new();
+        for _ in 0..20 {
+            task.step(&[0.0; 96]);
+            seen.extend((0..8).map(|i| task.command(i)));
+        }
+        seen
+    };
+    let without = commands(0.0, true);
+    assert_eq!(commands(0.1, true), without);
+    // Built as eval builds it, the first episodes draw at the full share, one number more each.
+    assert_ne!(commands(0.1, false), without);
+}
+
+#[test]
 fn restored_snapshots_of_both_tasks_go_on_bit_identically() {
     // Noise, randomisation, short episodes (resets and new scripted legs after the cut).
     let mut cfg =

@@ -345,8 +345,8 @@ fn locomotion_stage(ctx: &mut Context) -> Result<Option<u64>, TrainError> {
     let (model, cfg) = (ctx.model.clone(), ctx.cfg);
     let s = &cfg.locomotion;
     let make = |seed: u64, progress: f32| -> Result<LocomotionEnv, TrainError> {
-        let task = LocomotionTask::new(model.clone(), cfg.task.clone(), s.envs, seed, POOL)?;
-        Ok(LocomotionEnv::new(task.restarted_at(progress)))
+        let task = LocomotionTask::for_training(model.clone(), cfg.task.clone(), s.envs, seed, POOL, progress)?;
+        Ok(LocomotionEnv::new(task))
     };
     let scene = |ctx: &Context, runner: &Runner| -> Result<(), TrainError> {
         let task_cfg = cfg.task.watched();
