@@ -275,12 +275,15 @@ impl EvalConfig {
         count("batch_envs", self.batch_envs)?;
         count("locomotion.episodes", self.locomotion.episodes)?;
         pos("locomotion.seconds", self.locomotion.seconds)?;
-        if !(0.0..self.locomotion.seconds).contains(&self.locomotion.settle_seconds) {
-            return Err(format!(
-                "locomotion.settle_seconds must be in [0, locomotion.seconds), got {}",
-                self.locomotion.settle_seconds
-            ));
-        }
+        // A settling time leaves some of its experiment's seconds to measure.
+        let settle = |k: &str, v: f32, seconds: f32| {
+            if (0.0..seconds).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{k}.settle_seconds must be in [0, {k}.seconds), got {v}"))
+            }
+        };
+        settle("locomotion", self.locomotion.settle_seconds, self.locomotion.seconds)?;
         let [lo, hi] = self.locomotion.hand_over_seconds;
         if self.locomotion.hand_over_episodes > 0 && !(hi.is_finite() && (0.1..=hi).contains(&lo)) {
             return Err(format!("locomotion.hand_over_seconds must be [lo, hi] with 0.1 ≤ lo ≤ hi, got [{lo}, {hi}]"));
@@ -288,12 +291,7 @@ impl EvalConfig {
         count("stand.trials", self.stand.trials)?;
         pos("stand.seconds", self.stand.seconds)?;
         pos("stand.stay_put_radius", self.stand.stay_put_radius)?;
-        if !(0.0..self.stand.seconds).contains(&self.stand.settle_seconds) {
-            return Err(format!(
-                "stand.settle_seconds must be in [0, stand.seconds), got {}",
-                self.stand.settle_seconds
-            ));
-        }
+        settle("stand", self.stand.settle_seconds, self.stand.seconds)?;
         count("tracking.goals", self.tracking.goals)?;
         pos("tracking.window_seconds", self.tracking.window_seconds)?;
         if !(self.tracking.settle_seconds.is_finite() && self.tracking.settle_seconds >= 0.0) {
