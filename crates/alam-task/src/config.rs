@@ -164,6 +164,13 @@ impl TaskConfig {
         pos("goals.moving_max_distance", self.goals.moving_max_distance)?;
         non_negative("goals.moving_amplitude", self.goals.moving_amplitude)?;
         range("goals.moving_frequency", self.goals.moving_frequency)?;
+        pos("goals.far_max_distance", self.goals.far_max_distance)?;
+        if self.goals.far > 0.0 && self.goals.far_max_distance <= self.goals.max_distance {
+            return Err(format!(
+                "goals.far_max_distance must be > goals.max_distance ({}) where goals.far > 0, got {}",
+                self.goals.max_distance, self.goals.far_max_distance
+            ));
+        }
         let c = &self.commands;
         for (k, r) in [("lin_vel_x", c.lin_vel_x), ("lin_vel_y", c.lin_vel_y), ("yaw_rate", c.yaw_rate)] {
             range(&format!("commands.{k}"), r)?;
@@ -175,6 +182,7 @@ impl TaskConfig {
             ("goals.touch_and_go", self.goals.touch_and_go),
             ("goals.moving", self.goals.moving),
             ("goals.moving_stand", self.goals.moving_stand),
+            ("goals.far", self.goals.far),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{k} must be in [0, 1], got {p}"));

@@ -36,6 +36,14 @@ pub struct GoalSampling {
     /// Share of the moving goals during which the base command is held at zero whatever a_cmd
     /// asks, §4.2's stand (ours; 0: a_cmd always commands the base, the paper's reading).
     pub moving_stand: f32,
+    /// Share of the held goals drawn beyond the disc, uniform over the ring from
+    /// `max_distance` to `far_max_distance` (ours; 0: every goal within `max_distance`, the
+    /// paper's reading). With `observed_goal_max_distance` at the disc's radius the policy
+    /// trains the long walk toward a goal that reads as the disc's edge, as §4.5's far goals
+    /// are deployed.
+    pub far: f32,
+    /// Largest horizontal distance of a `far` goal from the trunk, m.
+    pub far_max_distance: f32,
 }
 
 impl Default for GoalSampling {
@@ -51,6 +59,8 @@ impl Default for GoalSampling {
             moving_amplitude: 0.15,
             moving_frequency: [0.2, 0.6],
             moving_stand: 0.0,
+            far: 0.0,
+            far_max_distance: 6.0,
         }
     }
 }
@@ -76,14 +86,29 @@ impl GoalMotion {
 }
 
 impl GoalSampling {
-    /// A goal (world frame) around `base_xy`, uniform over the disc's area and the height range.
+    /// A goal (world frame) around `base_xy`, uniform over the disc's area and the height
+    /// range, or with `far` over the ring beyond it; no extra draw while `far` is 0.
     pub fn sample(&self, rng: &mut impl Rng, base_xy: [f32; 2]) -> Vector3<f32> {
+        if self.far > 0.0 && rng.random::<f32>() < self.far {
+            return self.sample_ring(rng, base_xy, self.max_distance, self.far_max_distance);
+        }
         self.sample_within(rng, base_xy, self.max_distance)
     }
 
     /// A goal uniform over the disc of radius `max_distance` about `base_xy` and the heights.
     fn sample_within(&self, rng: &mut impl Rng, base_xy: [f32; 2], max_distance: f32) -> Vector3<f32> {
         let r = max_distance * rng.random::<f32>().sqrt();
+        self.at_radius(rng, base_xy, r)
+    }
+
+    /// A goal uniform over the ring's area between radii `inner` and `outer` about `base_xy`.
+    fn sample_ring(&self, rng: &mut impl Rng, base_xy: [f32; 2], inner: f32, outer: f32) -> Vector3<f32> {
+        let r = (inner * inner + (outer * outer - inner * inner) * rng.random::<f32>()).sqrt();
+        self.at_radius(rng, base_xy, r)
+    }
+
+    /// A goal `r` from `base_xy` at a uniform bearing and height.
+    fn at_radius(&self, rng: &mut impl Rng, base_xy: [f32; 2], r: f32) -> Vector3<f32> {
         let a = rng.random_range(0.0..TAU);
         let z = if self.height[0] < self.height[1] {
             rng.random_range(self.height[0]..self.height[1])

@@ -3,8 +3,8 @@
 use alam_robot::{LegKinematics, RobotModel};
 use alam_task::goals::{GoalSampling, protocols};
 use nalgebra::Vector3;
-use rand::SeedableRng;
 use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 
 #[test]
 fn training_goals_lie_within_two_metres_at_the_configured_heights() {
@@ -19,6 +19,35 @@ fn training_goals_lie_within_two_metres_at_the_configured_heights() {
         far = far.max(d);
     }
     assert!(far > 1.9, "the whole disc is used");
+}
+
+#[test]
+fn a_far_share_draws_that_share_over_the_ring_beyond_the_disc_and_zero_leaves_the_draws_alone() {
+    let far = GoalSampling { far: 0.25, far_max_distance: 6.0, ..GoalSampling::default() };
+    let mut rng = StdRng::seed_from_u64(3);
+    let (n, mut beyond, mut farthest) = (4000, 0, 0.0f32);
+    for _ in 0..n {
+        let goal = far.sample(&mut rng, [1.0, 2.0]);
+        let d = ((goal.x - 1.0).powi(2) + (goal.y - 2.0).powi(2)).sqrt();
+        assert!(d <= 6.0 + 1e-4, "{goal:?}");
+        assert!((0.05..=0.5).contains(&goal.z));
+        if d > 2.0 + 1e-4 {
+            beyond += 1;
+        }
+        farthest = farthest.max(d);
+    }
+    let share = beyond as f32 / n as f32;
+    assert!((0.22..0.28).contains(&share), "share beyond the disc {share}");
+    assert!(farthest > 5.9, "the whole ring is used: {farthest}");
+    // `far = 0` (the paper's reading) makes no extra draw: radius, bearing, height, as before.
+    let (mut a, mut b) = (StdRng::seed_from_u64(4), StdRng::seed_from_u64(4));
+    for _ in 0..100 {
+        let goal = GoalSampling::default().sample(&mut a, [0.0, 0.0]);
+        let r = 2.0 * b.random::<f32>().sqrt();
+        let t = b.random_range(0.0..std::f32::consts::TAU);
+        let z = b.random_range(0.05..0.5);
+        assert_eq!(goal, Vector3::new(r * t.cos(), r * t.sin(), z));
+    }
 }
 
 #[test]

@@ -71,6 +71,8 @@ const RULES: &[(&str, Rule)] = &[
     ("task.goals.moving_amplitude", NonNegative),
     ("task.goals.moving_frequency", Range),
     ("task.goals.moving_stand", Probability),
+    ("task.goals.far", Probability),
+    ("task.goals.far_max_distance", Positive),
     ("task.reward_constants.sigma1", Positive),
     ("task.reward_constants.sigma2", Positive),
     ("task.reward_constants.sigma_g", Positive),
