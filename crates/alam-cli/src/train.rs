@@ -54,6 +54,8 @@ struct Curve {
     goals: usize,
     /// Validation shuttle trials (0: none).
     shuttles: usize,
+    /// Validation stand trials (0: none).
+    stands: usize,
 }
 
 impl Bars {
@@ -102,12 +104,16 @@ impl Progress for Bars {
                 let shuttle = alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?;
                 record.as_object_mut().expect("checkpoint_tracking returns an object").extend(shuttle);
             }
+            if c.stands > 0 {
+                let stand = alam_eval::curves::checkpoint_stand(&setup, &policy, c.stands)?;
+                record.as_object_mut().expect("checkpoint_tracking returns an object").extend(stand);
+            }
             Ok(record)
         });
         match evals {
             Ok(record) => {
                 let cm = |k: &str| record[k].as_f64().map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
-                let shuttle = alam_train::run::validation_shuttle_summary(&record);
+                let shuttle = alam_train::run::validation_summary(&record);
                 let text = format!(
                     "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}{shuttle}",
                     saved.stage.name(),
@@ -215,13 +221,16 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
-    let (goals, shuttles) = (cfg.log.tracking_curve_goals, cfg.log.validation_shuttle_trials);
+    let log = &cfg.log;
+    let (goals, shuttles, stands) =
+        (log.tracking_curve_goals, log.validation_shuttle_trials, log.validation_stand_trials);
     let curve = (goals > 0).then(|| Curve {
         run: a.out.clone(),
         model: model.clone(),
         task: cfg.deployed_task(),
         goals,
         shuttles,
+        stands,
     });
     let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {

@@ -92,6 +92,9 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     // ... and its validation shuttle (`log.validation_shuttle_trials = 1`).
     assert_eq!(evals[1]["shuttle_trials"].as_u64(), Some(1), "{}", evals[1]);
     assert!(evals[1]["shuttle_completed"].as_u64().is_some_and(|n| n <= 1), "{}", evals[1]);
+    // ... and its validation stand (`log.validation_stand_trials = 1`: FR's goal path).
+    assert_eq!(evals[1]["stand_stayed_put"].as_array().map(Vec::len), Some(1), "{}", evals[1]);
+    assert_eq!(evals[1]["stand_goal_distance_m"].as_array().map(Vec::len), Some(1), "{}", evals[1]);
     let out = alam(&["report", "--run", out_dir.to_str().unwrap()]);
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("stage 3, iteration 4"), "{out:?}");

@@ -104,11 +104,22 @@ pub struct StandConfig {
     /// stance to the moving goal (as §4.3's tracking error leaves out the way to its goal);
     /// the whole trial's mean is reported beside it. 0: the whole trial (alam until 2026-12-24).
     pub settle_seconds: f32,
+    /// The goal's path starts this many seconds into its Lissajous figure (0: §4.2's trials
+    /// as `alam eval` runs them; training's validation stand starts elsewhere on it).
+    pub phase_seconds: f32,
 }
 
 impl Default for StandConfig {
     fn default() -> Self {
-        Self { seed: 1, trials: 4, seconds: 20.0, stay_put_radius: 0.1, reachable: true, settle_seconds: 2.0 }
+        Self {
+            seed: 1,
+            trials: 4,
+            seconds: 20.0,
+            stay_put_radius: 0.1,
+            reachable: true,
+            settle_seconds: 2.0,
+            phase_seconds: 0.0,
+        }
     }
 }
 
@@ -292,6 +303,9 @@ impl EvalConfig {
         pos("stand.seconds", self.stand.seconds)?;
         pos("stand.stay_put_radius", self.stand.stay_put_radius)?;
         settle("stand", self.stand.settle_seconds, self.stand.seconds)?;
+        if !(self.stand.phase_seconds.is_finite() && self.stand.phase_seconds >= 0.0) {
+            return Err(format!("stand.phase_seconds must be ≥ 0, got {}", self.stand.phase_seconds));
+        }
         count("tracking.goals", self.tracking.goals)?;
         pos("tracking.window_seconds", self.tracking.window_seconds)?;
         if !(self.tracking.settle_seconds.is_finite() && self.tracking.settle_seconds >= 0.0) {

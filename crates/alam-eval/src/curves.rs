@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::EvalError;
-use crate::config::{ShuttleConfig, TrackingConfig};
+use crate::config::{ShuttleConfig, StandConfig, TrackingConfig};
 use crate::harness::{EvalSetup, Policy};
 use crate::tracking::{self, TrackingResult};
 use alam_train::RunDir;
@@ -123,6 +123,33 @@ pub fn checkpoint_shuttle(
     Ok(fields.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
 }
 
+/// Where on its Lissajous figure the validation stand's goal path starts, s (`alam eval`'s
+/// stand: 0), so that a checkpoint chosen by it is not chosen on the eval's own trials.
+pub const VALIDATION_STAND_PHASE_SECONDS: f32 = 10.0;
+
+/// The validation stand of stage-3 checkpoints (`log.validation_stand_trials` trials, trial k
+/// on leg k mod 4): §4.2's stand with its goal path started elsewhere.
+pub fn validation_stand(trials: usize) -> StandConfig {
+    StandConfig { trials, phase_seconds: VALIDATION_STAND_PHASE_SECONDS, ..StandConfig::default() }
+}
+
+/// The validation stand of a checkpoint's `policy`, as the fields training adds to its
+/// checkpoint eval record: per trial whether the base stayed put and the foot–goal mean after
+/// the settling time (null: fell before it).
+pub fn checkpoint_stand(
+    setup: &EvalSetup,
+    policy: &dyn Policy,
+    trials: usize,
+) -> Result<serde_json::Map<String, Value>, EvalError> {
+    let r = crate::stand::run(setup, policy, &validation_stand(trials), trials, None)?;
+    let fields = [
+        ("stand_trials", json!(trials)),
+        ("stand_stayed_put", json!(r.trials.iter().map(|t| t.stayed_put).collect::<Vec<_>>())),
+        ("stand_goal_distance_m", json!(r.trials.iter().map(|t| t.mean_goal_distance_m).collect::<Vec<_>>())),
+    ];
+    Ok(fields.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+}
+
 /// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).
 pub fn tracking_curve(run: &RunDir) -> Result<Vec<TrackingPoint>, EvalError> {
     let records = latest_by_iteration(run, "/train/manipulation/checkpoint_eval")?;
@@ -190,5 +217,13 @@ mod tests {
         let eval = ShuttleConfig::default();
         assert_ne!(cfg.shuttle.seed, eval.seed, "not alam eval's trials");
         assert_ne!(cfg.shuttle.heading_spread_degrees, eval.heading_spread_degrees);
+    }
+
+    #[test]
+    fn training_runs_the_validation_stand_the_experiments_ran_with_alam_eval() {
+        let file = include_str!("../../../experiments/stage3/validation-stand/validation-stand.toml");
+        let cfg = EvalConfig::from_toml(file, "validation-stand.toml").unwrap();
+        assert_eq!(cfg.stand, validation_stand(4));
+        assert_ne!(cfg.stand.phase_seconds, StandConfig::default().phase_seconds, "not alam eval's path");
     }
 }

@@ -68,6 +68,7 @@ struct Track {
 struct Stand {
     kin: Vec<LegKinematics>,
     reachable: bool,
+    phase: f32,
     dt: f32,
     tracks: Vec<Track>,
 }
@@ -75,7 +76,7 @@ struct Stand {
 impl Stand {
     /// Trial `k`'s goal `t` seconds in, in the world (its leg's path about the base's start).
     fn goal(&self, k: usize, base: Vector3<f32>, t: f32) -> Vector3<f32> {
-        base + protocols::stand_goal(&self.kin[k % 4], self.reachable, t)
+        base + protocols::stand_goal(&self.kin[k % 4], self.reachable, self.phase + t)
     }
 }
 
@@ -128,8 +129,8 @@ pub fn run(
     mut scene: Option<&mut Scene>,
 ) -> Result<StandResult, EvalError> {
     let kin = (0..4).map(|l| LegKinematics::new(setup.model(), l)).collect();
-    let mut stand =
-        Stand { kin, reachable: cfg.reachable, dt: setup.policy_dt(), tracks: Vec::with_capacity(cfg.trials) };
+    let tracks = Vec::with_capacity(cfg.trials);
+    let mut stand = Stand { kin, reachable: cfg.reachable, phase: cfg.phase_seconds, dt: setup.policy_dt(), tracks };
     run_batches(setup, policy, cfg.trials, batch, cfg.seed, cfg.seconds, scene.as_deref_mut(), &mut stand)?;
     let settled = (cfg.settle_seconds / setup.policy_dt()).round() as usize;
     let trials: Vec<StandTrial> = stand

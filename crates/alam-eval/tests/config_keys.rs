@@ -22,6 +22,7 @@ const RULES: &[(&str, Rule)] = &[
     ("stand.seconds", Positive),
     ("stand.stay_put_radius", Positive),
     ("stand.settle_seconds", NonNegative),
+    ("stand.phase_seconds", NonNegative),
     ("tracking.goals", Count),
     ("tracking.settle_seconds", NonNegative),
     ("tracking.window_seconds", Positive),

@@ -77,18 +77,25 @@ fn a_goal_at_the_foot_is_touched_at_once_and_a_far_one_never() {
 #[test]
 fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
     let s = setup();
-    let run = |radius| {
+    let run = |radius, phase_seconds| {
         let cfg = alam_eval::config::StandConfig {
             seed: 0,
             trials: 4,
             seconds: 2.0,
             stay_put_radius: radius,
             settle_seconds: 1.0,
+            phase_seconds,
             ..Default::default()
         };
         stand::run(&s, &HoldStill, &cfg, 4, None).unwrap()
     };
-    let r = run(0.15);
+    let r = run(0.15, 0.0);
+    // Training's validation stand starts the same figure elsewhere: other goals, the same feet.
+    let shifted = run(0.15, 10.0);
+    for (a, b) in r.trials.iter().zip(&shifted.trials) {
+        let (a, b) = (a.mean_goal_distance_m.unwrap(), b.mean_goal_distance_m.unwrap());
+        assert!((a - b).abs() > 1e-3, "phase 10 s: {b} m against {a} m");
+    }
     assert_eq!(r.falls, 0);
     let legs: Vec<&str> = r.trials.iter().map(|t| t.leg.as_str()).collect();
     assert_eq!(legs, ["FR", "FL", "RR", "RL"]);
@@ -97,7 +104,7 @@ fn standing_trials_move_each_leg_in_turn_and_classify_the_base_by_the_radius() {
     let moved: Vec<f32> = r.trials.iter().map(|t| t.base_max_displacement_m).collect();
     assert!(moved.iter().all(|&m| m > 0.01 && m < 0.15), "base moved {moved:?} m");
     assert_eq!(r.stayed_put, 4);
-    assert_eq!(run(0.005).stayed_put, 0, "the same motion is not 'put' within 5 mm");
+    assert_eq!(run(0.005, 0.0).stayed_put, 0, "the same motion is not 'put' within 5 mm");
     assert!(r.com_max_distance_m < 0.15 && r.com_mean_distance_m <= r.com_max_distance_m);
     for t in &r.trials {
         assert_eq!(t.com_path.len(), s.steps(2.0));

@@ -492,6 +492,13 @@ pub fn goal_progress(r: &RewardInput) -> f32 {
     r.goal.map_or(0.0, |g| (g.prev_distance - (g.goal - g.foot).norm()) / r.dt)
 }
 
+/// The trunk's yaw rate |θ̇_yaw|, rad/s (ours, not in Table 3): turning, which nearest-hip
+/// selection never needs (every leg can take a goal on its side, and the command ranges are as
+/// fast backward as forward); weighted, a cost on a heading swung toward each goal and back.
+pub fn base_yaw_rate(r: &RewardInput) -> f32 {
+    r.state.base_ang_vel.z.abs()
+}
+
 /// A named term with its default weight.
 #[derive(Clone, Copy, Debug)]
 pub struct Term {
@@ -616,6 +623,7 @@ const MANIPULATION: &[Term] = &[
     t("joint_vel", -8e-2, joint_vel).from(TABLE3),
     t("joint_acc", -8e-4, joint_acc_norm).from(W25),
     task("goal_progress", 0.0, goal_progress).from(OURS),
+    t("base_yaw_rate", 0.0, base_yaw_rate).from(OURS),
 ];
 
 /// The locomotion terms for a balance variant.

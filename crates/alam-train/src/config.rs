@@ -171,6 +171,11 @@ pub struct LogConfig {
     /// `alam eval`'s) added to every stage-3 checkpoint eval; `manipulation.keep_best` then
     /// chooses by it among the checkpoints that meet the tracking target (0: none).
     pub validation_shuttle_trials: usize,
+    /// Trials of a validation stand (§4.2's on its own goal path, trial k on leg k mod 4)
+    /// added to every stage-3 checkpoint eval; `manipulation.keep_best` then prefers, among
+    /// the checkpoints that complete as many validation shuttles, those whose stand trials
+    /// pass (0: none).
+    pub validation_stand_trials: usize,
 }
 
 impl Default for LogConfig {
@@ -181,6 +186,7 @@ impl Default for LogConfig {
             scene_seconds: 4.0,
             tracking_curve_goals: 200,
             validation_shuttle_trials: 0,
+            validation_stand_trials: 0,
         }
     }
 }
@@ -363,10 +369,15 @@ impl TrainConfig {
                         must be ≥ 1, got 0"
                 .into());
         }
-        if self.log.validation_shuttle_trials > 0 && self.log.tracking_curve_goals == 0 {
-            return Err("log.validation_shuttle_trials is part of the checkpoint evals: log.tracking_curve_goals \
-                        must be ≥ 1, got 0"
-                .into());
+        for (key, trials) in [
+            ("log.validation_shuttle_trials", self.log.validation_shuttle_trials),
+            ("log.validation_stand_trials", self.log.validation_stand_trials),
+        ] {
+            if trials > 0 && self.log.tracking_curve_goals == 0 {
+                return Err(format!(
+                    "{key} is part of the checkpoint evals: log.tracking_curve_goals must be ≥ 1, got 0"
+                ));
+            }
         }
         let a = &self.adaptation;
         at_least("adaptation.envs", a.envs as u64, 1)?;
@@ -499,6 +510,8 @@ mod tests {
         assert!(e.contains("manipulation.keep_best") && e.contains("log.tracking_curve_goals"), "{e}");
         let e = err("[log]\ntracking_curve_goals = 0\nvalidation_shuttle_trials = 5\n");
         assert!(e.contains("log.validation_shuttle_trials") && e.contains("log.tracking_curve_goals"), "{e}");
+        let e = err("[log]\ntracking_curve_goals = 0\nvalidation_stand_trials = 4\n");
+        assert!(e.contains("log.validation_stand_trials") && e.contains("log.tracking_curve_goals"), "{e}");
         let cfg = TrainConfig::from_toml("[manipulation]\nkeep_best = true\n", "t.toml").unwrap();
         assert!(cfg.manipulation.keep_best && !cfg.locomotion.keep_best);
         assert_eq!(TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap(), cfg);

@@ -155,7 +155,10 @@ pub fn adaptation_schema() -> Value {
 /// The jsonschema of a checkpoint eval record (`/train/{stage}/checkpoint_eval`): the iteration
 /// and env-steps, plus whatever numbers the evaluation reports.
 pub fn checkpoint_eval_schema(stage: &str) -> Value {
-    let props: Map<String, Value> = ["iteration", "env_steps"].iter().map(|f| (f.to_string(), number())).collect();
+    let mut props: Map<String, Value> = ["iteration", "env_steps"].iter().map(|f| (f.to_string(), number())).collect();
+    // The validation stand's per-trial fields (`log.validation_stand_trials`).
+    props.insert("stand_stayed_put".into(), json!({ "type": "array", "items": { "type": "boolean" } }));
+    props.insert("stand_goal_distance_m".into(), json!({ "type": "array", "items": { "type": ["number", "null"] } }));
     json!({
         "title": format!("alam.{stage}.CheckpointEval"),
         "type": "object",

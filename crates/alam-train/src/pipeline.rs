@@ -27,7 +27,7 @@ use serde_json::Value;
 use crate::config::{AdaptationStageConfig, PpoStageConfig, TrainConfig};
 use crate::envs::{BalanceWindows, EpisodeStats, LocomotionEnv, ManipulationEnv, Resumable};
 use crate::metrics;
-use crate::run::{CHECKPOINT_EVAL, RunDir, Stage, read_env_state, validation_shuttle_summary, write_env_state};
+use crate::run::{CHECKPOINT_EVAL, KeepBestRule, RunDir, Stage, read_env_state, validation_summary, write_env_state};
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -590,11 +590,11 @@ where
 /// finishes it when resumed ([`finish_killed_keep_best`]).
 fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainError> {
     let name = stage.name();
-    let Some((best, record)) = run.best_checkpoint(stage, KEEP_BEST_MAX_FALL_SHARE, KEEP_BEST_MAX_ERROR_M) else {
+    let Some((best, record)) = run.best_checkpoint(stage, &KEEP_BEST) else {
         ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
         return Ok(());
     };
-    let shuttle = validation_shuttle_summary(&record);
+    let shuttle = validation_summary(&record);
     let what = format!(
         "iteration {} (tracking eval: mean {:.2} cm, {} of {} goals ending in a fall{shuttle})",
         record["iteration"],
@@ -635,13 +635,11 @@ fn finish_killed_keep_best(ctx: &mut Context, stage: Stage) -> Result<(), TrainE
     keep_best(ctx, stage, &run)
 }
 
-/// `keep_best` considers the checkpoints with at most this share of their eval's goals ending
-/// in a fall (issue 18's tracking target: ≤ 2 %).
-const KEEP_BEST_MAX_FALL_SHARE: f64 = 0.02;
-
-/// With validation shuttles, `keep_best` ranks by them the checkpoints whose tracking eval's
-/// mean error is at most this, m (issue 18's tracking target: 3 cm).
-const KEEP_BEST_MAX_ERROR_M: f64 = 0.03;
+/// `keep_best`'s bounds, issue 18's targets: at most 2 % of the tracking eval's goals ending in
+/// a fall; ranked by the validation trials where the tracking eval's mean error is at most 3 cm;
+/// a validation stand trial passes with the foot within 3 cm of its moving goal.
+const KEEP_BEST: KeepBestRule =
+    KeepBestRule { max_fall_share: 0.02, max_error_m: 0.03, stand_max_goal_distance_m: 0.03 };
 
 /// A PPO stage (see [`run_stage`]).
 fn ppo_stage<E: VecEnv + Stats + Resumable>(

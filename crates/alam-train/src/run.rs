@@ -26,15 +26,47 @@ pub const ENV_STATE: &str = "envs.msgpack";
 /// `/train/manipulation/checkpoint_eval`), written into the checkpoint folder when one ran.
 pub const CHECKPOINT_EVAL: &str = "checkpoint_eval.json";
 
-/// The validation-shuttle part of a checkpoint eval's one-line summary ("" without one).
-pub fn validation_shuttle_summary(record: &Value) -> String {
-    match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
+/// The validation shuttle and stand part of a checkpoint eval's one-line summary ("" without them).
+pub fn validation_summary(record: &Value) -> String {
+    let mut text = match (record["shuttle_completed"].as_u64(), record["shuttle_trials"].as_u64()) {
         (Some(done), Some(trials)) => format!(
             "; validation shuttle {done}/{trials} (mean touches {:.1})",
             record["shuttle_mean_touches"].as_f64().unwrap_or(f64::NAN)
         ),
         _ => String::new(),
+    };
+    if let (Some(put), Some(d)) = (record["stand_stayed_put"].as_array(), record["stand_goal_distance_m"].as_array()) {
+        let cm: Vec<String> =
+            d.iter().map(|d| d.as_f64().map_or("–".into(), |d| format!("{:.2}", 100.0 * d))).collect();
+        let stayed = put.iter().filter(|p| p.as_bool() == Some(true)).count();
+        text.push_str(&format!(
+            "; validation stand {stayed}/{} stayed put, foot–goal {} cm",
+            put.len(),
+            cm.join(" / ")
+        ));
     }
+    text
+}
+
+/// A checkpoint eval record's validation stand: the trials whose base stayed put, and the
+/// largest foot–goal mean of its trials, m (infinite where one fell before the settling time);
+/// None where the record has none.
+pub fn validation_stand(record: &Value) -> Option<(u64, f64)> {
+    let (put, d) = (record["stand_stayed_put"].as_array()?, record["stand_goal_distance_m"].as_array()?);
+    let stayed = put.iter().filter(|p| p.as_bool() == Some(true)).count() as u64;
+    let worst = d.iter().map(|d| d.as_f64().unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
+    Some((stayed, worst))
+}
+
+/// The bounds `keep_best` ranks stage-3 checkpoints by ([`RunDir::best_checkpoint`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeepBestRule {
+    /// Most share of a checkpoint's tracking-eval goals that may end in a fall.
+    pub max_fall_share: f64,
+    /// Largest tracking-eval mean error of a checkpoint ranked by its validation trials, m.
+    pub max_error_m: f64,
+    /// The validation stand's foot–goal target, m: its largest trial mean is ranked against it.
+    pub stand_max_goal_distance_m: f64,
 }
 
 /// The tag an env-state file starts with: files of another layout are refused, not misread.
@@ -242,22 +274,21 @@ impl RunDir {
     }
 
     /// The stage's checkpoint (periodic or final) whose [`CHECKPOINT_EVAL`] is best, with that
-    /// record: of those with at most `max_fall_share` of their goals ending in a fall, the one
-    /// with the most validation shuttles completed (then the most mean touches) among those
-    /// whose record has a shuttle and `mean_error_m` ≤ `shuttle_max_error_m`, else the lowest
-    /// `mean_error_m`, the later of equals; where none qualifies, the one with the fewest falls
+    /// record: of those with at most `rule.max_fall_share` of their goals ending in a fall, the
+    /// one with the most validation shuttles completed (then the most mean touches, then the
+    /// most validation stand trials that stayed put) among those whose record has a shuttle and
+    /// `mean_error_m` ≤ `rule.max_error_m`, of equals the one furthest inside its worst target:
+    /// the lowest of `mean_error_m` / `rule.max_error_m` and the validation stand's largest
+    /// foot–goal mean / `rule.stand_max_goal_distance_m`, whichever is larger; else the lowest
+    /// `mean_error_m`; the later of equals; where none qualifies, the one with the fewest falls
     /// (then the lowest error); None where no checkpoint holds a record.
-    pub fn best_checkpoint(
-        &self,
-        stage: Stage,
-        max_fall_share: f64,
-        shuttle_max_error_m: f64,
-    ) -> Option<(PathBuf, Value)> {
+    pub fn best_checkpoint(&self, stage: Stage, rule: &KeepBestRule) -> Option<(PathBuf, Value)> {
         use std::cmp::Reverse;
         let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
         // Ordered by (tier: 0 shuttle-ranked, 1 by error, 2 too many falls; falls if tier 2;
-        // shuttles completed; mean touches, negated; error; later first).
-        type Rank = (u8, u64, Reverse<u64>, f64, f64, Reverse<u64>);
+        // shuttles completed; mean touches, negated; stand trials stayed put; the worst of the
+        // error and the stand to their bounds; error; later first).
+        type Rank = (u8, u64, Reverse<u64>, f64, Reverse<u64>, f64, f64, Reverse<u64>);
         let mut best: Option<(Rank, PathBuf, Value)> = None;
         for e in entries.filter_map(|e| e.ok()) {
             let name = e.file_name().to_string_lossy().into_owned();
@@ -274,14 +305,16 @@ impl RunDir {
                 continue;
             };
             let shuttle = (record["shuttle_completed"].as_u64(), record["shuttle_mean_touches"].as_f64());
-            let key = if falls as f64 > max_fall_share * goals as f64 {
-                (2, falls, Reverse(0), 0.0, error, Reverse(iteration))
+            let key = if falls as f64 > rule.max_fall_share * goals as f64 {
+                (2, falls, Reverse(0), 0.0, Reverse(0), 0.0, error, Reverse(iteration))
             } else if let (Some(completed), Some(touches)) = shuttle
-                && error <= shuttle_max_error_m
+                && error <= rule.max_error_m
             {
-                (0, 0, Reverse(completed), -touches, error, Reverse(iteration))
+                let (stayed, stand) = validation_stand(&record).unwrap_or((0, 0.0));
+                let worst = (error / rule.max_error_m).max(stand / rule.stand_max_goal_distance_m);
+                (0, 0, Reverse(completed), -touches, Reverse(stayed), worst, error, Reverse(iteration))
             } else {
-                (1, 0, Reverse(0), 0.0, error, Reverse(iteration))
+                (1, 0, Reverse(0), 0.0, Reverse(0), 0.0, error, Reverse(iteration))
             };
             if best.as_ref().is_none_or(|(k, ..)| key.partial_cmp(k) == Some(std::cmp::Ordering::Less)) {
                 best = Some((key, e.path(), record));
@@ -384,6 +417,19 @@ mod tests {
         std::fs::write(path, record.to_string()).unwrap();
     }
 
+    /// Adds a validation stand (per trial: stayed put, foot–goal mean) to a checkpoint's record.
+    fn with_stand(dir: &Path, trials: &[(bool, Option<f64>)]) {
+        let path = dir.join(CHECKPOINT_EVAL);
+        let mut record: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        record["stand_stayed_put"] = trials.iter().map(|t| t.0).collect::<Vec<_>>().into();
+        record["stand_goal_distance_m"] = serde_json::json!(trials.iter().map(|t| t.1).collect::<Vec<_>>());
+        std::fs::write(path, record.to_string()).unwrap();
+    }
+
+    fn rule(max_fall_share: f64, max_error_m: f64) -> KeepBestRule {
+        KeepBestRule { max_fall_share, max_error_m, stand_max_goal_distance_m: 0.03 }
+    }
+
     #[test]
     fn the_best_checkpoint_is_the_lowest_error_within_the_fall_share_and_becomes_final() {
         let run = RunDir::new(std::env::temp_dir().join(format!("alam-best-{}", std::process::id())));
@@ -395,21 +441,21 @@ mod tests {
         checkpoint(&run.checkpoint(stage, 200), "200", None);
         checkpoint(&run.final_checkpoint(stage), "final", Some((250, 0.03, 0)));
         let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(100));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.05, 0.03)), Some(150), "a looser share admits 150");
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.0, 0.03)), Some(250), "no fall allowed: 50 or final");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.03))), Some(100));
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.05, 0.03))), Some(150), "a looser share admits 150");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.0, 0.03))), Some(250), "no fall allowed: 50 or final");
         checkpoint(&run.checkpoint(stage, 300), "300", Some((300, 0.02, 2)));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(300), "of equal errors the later");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.03))), Some(300), "of equal errors the later");
 
-        let (best, _) = run.best_checkpoint(stage, 0.02, 0.03).unwrap();
+        let (best, _) = run.best_checkpoint(stage, &rule(0.02, 0.03)).unwrap();
         run.promote_to_final(stage, &best).unwrap();
         let read = |dir: PathBuf, file: &str| std::fs::read_to_string(dir.join(file)).ok();
         assert_eq!(read(run.final_checkpoint(stage), "model.bpk").as_deref(), Some("300"));
         assert_eq!(read(run.final_checkpoint(stage), ENV_STATE), None, "no env state in final");
         assert_eq!(read(run.last_checkpoint(stage), "model.bpk").as_deref(), Some("final"));
         assert!(run.stage_finished(stage));
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(300), "last/ is not a candidate");
-        assert_eq!(run.best_checkpoint(Stage::Locomotion, 0.02, 0.03).map(|(p, _)| p), None);
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.03))), Some(300), "last/ is not a candidate");
+        assert_eq!(run.best_checkpoint(Stage::Locomotion, &rule(0.02, 0.03)).map(|(p, _)| p), None);
         std::fs::remove_dir_all(&run.path).unwrap();
     }
 
@@ -431,10 +477,39 @@ mod tests {
         }
         checkpoint(&run.final_checkpoint(stage), "final", Some((300, 0.010, 0))); // no shuttle
         let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.03)), Some(150), "4 of 5, more touches");
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.05, 0.03)), Some(200), "a looser share admits 200");
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.06)), Some(50), "a looser bound admits 50");
-        assert_eq!(iteration(run.best_checkpoint(stage, 0.02, 0.01)), Some(300), "none within 1 cm: by error");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.03))), Some(150), "4 of 5, more touches");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.05, 0.03))), Some(200), "a looser share admits 200");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.06))), Some(50), "a looser bound admits 50");
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.01))), Some(300), "none within 1 cm: by error");
+        std::fs::remove_dir_all(&run.path).unwrap();
+    }
+
+    #[test]
+    fn of_equal_validation_shuttles_the_furthest_inside_its_worst_target_is_best() {
+        let run = RunDir::new(std::env::temp_dir().join(format!("alam-best-stand-{}", std::process::id())));
+        let _ = std::fs::remove_dir_all(&run.path);
+        let stage = Stage::Manipulation;
+        let at = |i: u64| run.checkpoint(stage, i);
+        let ok = |d: f64| (true, Some(d));
+        for (i, error, completed, stand) in [
+            (50, 0.015, 5, vec![ok(0.02), ok(0.027), ok(0.02), ok(0.02)]), // worst: the stand, 0.9
+            (100, 0.024, 5, vec![ok(0.02), ok(0.02), ok(0.02), ok(0.02)]), // worst: tracking, 0.8
+            (150, 0.010, 5, vec![ok(0.01), (false, Some(0.01)), ok(0.01), ok(0.01)]), // the base moved
+            (200, 0.010, 4, vec![ok(0.01), ok(0.01), ok(0.01), ok(0.01)]), // one shuttle fewer
+            (250, 0.012, 5, vec![ok(0.01), ok(0.01), (true, None), ok(0.01)]), // fell before 2 s
+        ] {
+            checkpoint(&at(i), &i.to_string(), Some((i, error, 0)));
+            with_shuttle(&at(i), completed, 10.0);
+            with_stand(&at(i), &stand);
+        }
+        let iteration = |b: Option<(PathBuf, Value)>| b.map(|(_, r)| r["iteration"].as_u64().unwrap());
+        assert_eq!(iteration(run.best_checkpoint(stage, &rule(0.02, 0.03))), Some(100), "0.8 of its targets");
+        let loose = KeepBestRule { stand_max_goal_distance_m: 0.05, ..rule(0.02, 0.03) };
+        assert_eq!(iteration(run.best_checkpoint(stage, &loose)), Some(50), "tracking 0.5, stand 0.54");
+        let record = RunDir::checkpoint_eval(&at(150)).unwrap();
+        assert_eq!(validation_stand(&record), Some((3, 0.01)));
+        assert_eq!(validation_stand(&RunDir::checkpoint_eval(&at(250)).unwrap()), Some((4, f64::INFINITY)));
+        assert!(validation_summary(&record).contains("validation stand 3/4 stayed put, foot–goal 1.00 / 1.00"));
         std::fs::remove_dir_all(&run.path).unwrap();
     }
 }

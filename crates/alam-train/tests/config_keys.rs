@@ -121,6 +121,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.scene_seconds", Positive),
     ("log.tracking_curve_goals", Any),
     ("log.validation_shuttle_trials", Any),
+    ("log.validation_stand_trials", Any),
     ("deploy.manipulation_return_seconds", NonNegative),
     ("deploy.manipulation_command_limit", NonNegative),
     ("deploy.observed_goal_max_distance", NonNegative),
