@@ -145,8 +145,10 @@ fn rewards_shows_every_term_in_force_with_its_source() {
     assert_eq!(moment["weight"], moment["default_weight"]);
     assert_eq!(moment["constant"], serde_json::json!(["sigma_g", 10.0]));
     assert_eq!(term(1, "joint_acc")["source"], "Table 2's −8e-4 (Table 3 prints −1)");
-    assert_eq!(v[1]["terms"].as_array().unwrap().len(), 12, "Table 3's eleven terms and goal_progress");
+    assert_eq!(v[1]["terms"].as_array().unwrap().len(), 13, "Table 3's eleven terms, goal_progress, base_yaw_rate");
     assert_eq!(term(1, "goal_progress")["source"], "ours (not in the paper)");
+    let yaw = term(1, "base_yaw_rate");
+    assert_eq!((yaw["weight"].as_f64(), yaw["source"].as_str()), (Some(0.0), Some("ours (not in the paper)")), "{yaw}");
     assert!(v[1]["joints"].as_str().unwrap().contains("manipulation leg's joints only"), "{}", v[1]["joints"]);
     let naive = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/naive.toml");
     let text =
