@@ -517,11 +517,16 @@ fn without_amx_bf16_is_refused_and_auto_trains_exactly_as_f32() {
     assert_eq!(smoke.matches("matmul = \"auto\"").count(), 2, "smoke.toml sets both PPO stages to auto");
     let bf16 = write(&dir, "bf16.toml", &smoke.replace("matmul = \"auto\"", "matmul = \"bf16\""));
     // Nor do stage 3's checkpoint evals change what it trains: the f32 run has none.
-    assert!(smoke.contains("tracking_curve_goals = 4") && smoke.contains("validation_shuttle_trials = 1"));
+    assert!(
+        ["tracking_curve_goals = 4", "validation_shuttle_trials = 1", "validation_stand_trials = 1"]
+            .iter()
+            .all(|k| smoke.contains(k))
+    );
     let f32 = smoke
         .replace("matmul = \"auto\"", "matmul = \"f32\"")
         .replace("tracking_curve_goals = 4", "tracking_curve_goals = 0")
-        .replace("validation_shuttle_trials = 1", "validation_shuttle_trials = 0");
+        .replace("validation_shuttle_trials = 1", "validation_shuttle_trials = 0")
+        .replace("validation_stand_trials = 1", "validation_stand_trials = 0");
     let f32 = write(&dir, "f32.toml", &f32);
     let refused = dir.join("refused");
     assert_clean_error(
