@@ -172,9 +172,9 @@ pub struct LogConfig {
     /// chooses by it among the checkpoints that meet the tracking target (0: none).
     pub validation_shuttle_trials: usize,
     /// Trials of a validation stand (§4.2's on its own goal path, trial k on leg k mod 4)
-    /// added to every stage-3 checkpoint eval; `manipulation.keep_best` then prefers, among
-    /// the checkpoints that complete as many validation shuttles, those whose stand trials
-    /// pass (0: none).
+    /// added to every stage-3 checkpoint eval; `manipulation.keep_best` then ranks the
+    /// checkpoints that complete as many validation shuttles by the worse of their tracking
+    /// error and the stand's worst foot–goal mean, each over its 3 cm target (0: none).
     pub validation_stand_trials: usize,
 }
 
