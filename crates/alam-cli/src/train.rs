@@ -100,13 +100,12 @@ impl Progress for Bars {
         let setup = EvalSetup::nominal(c.model.clone(), c.task.clone(), None);
         let policy = TrainedPolicy::at_checkpoints(&c.run, loco, adapt, saved.dir);
         let evals = alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals).and_then(|mut record| {
+            let fields = record.as_object_mut().expect("checkpoint_tracking returns an object");
             if c.shuttles > 0 {
-                let shuttle = alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?;
-                record.as_object_mut().expect("checkpoint_tracking returns an object").extend(shuttle);
+                fields.extend(alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?);
             }
             if c.stands > 0 {
-                let stand = alam_eval::curves::checkpoint_stand(&setup, &policy, c.stands)?;
-                record.as_object_mut().expect("checkpoint_tracking returns an object").extend(stand);
+                fields.extend(alam_eval::curves::checkpoint_stand(&setup, &policy, c.stands)?);
             }
             Ok(record)
         });

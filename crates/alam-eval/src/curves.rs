@@ -114,13 +114,12 @@ pub fn checkpoint_shuttle(
     trials: usize,
 ) -> Result<serde_json::Map<String, Value>, EvalError> {
     let r = crate::shuttle::run(setup, policy, &validation_shuttle(trials), trials, None)?;
-    let fields = [
-        ("shuttle_trials", json!(trials)),
-        ("shuttle_completed", json!(r.completed)),
-        ("shuttle_mean_touches", json!(r.mean_touches)),
-        ("shuttle_mean_seconds", json!(r.mean_total_seconds)),
-    ];
-    Ok(fields.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+    Ok(fields(json!({
+        "shuttle_trials": trials,
+        "shuttle_completed": r.completed,
+        "shuttle_mean_touches": r.mean_touches,
+        "shuttle_mean_seconds": r.mean_total_seconds,
+    })))
 }
 
 /// Where on its Lissajous figure the validation stand's goal path starts, s (`alam eval`'s
@@ -142,12 +141,19 @@ pub fn checkpoint_stand(
     trials: usize,
 ) -> Result<serde_json::Map<String, Value>, EvalError> {
     let r = crate::stand::run(setup, policy, &validation_stand(trials), trials, None)?;
-    let fields = [
-        ("stand_trials", json!(trials)),
-        ("stand_stayed_put", json!(r.trials.iter().map(|t| t.stayed_put).collect::<Vec<_>>())),
-        ("stand_goal_distance_m", json!(r.trials.iter().map(|t| t.mean_goal_distance_m).collect::<Vec<_>>())),
-    ];
-    Ok(fields.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+    Ok(fields(json!({
+        "stand_trials": trials,
+        "stand_stayed_put": r.trials.iter().map(|t| t.stayed_put).collect::<Vec<_>>(),
+        "stand_goal_distance_m": r.trials.iter().map(|t| t.mean_goal_distance_m).collect::<Vec<_>>(),
+    })))
+}
+
+/// The fields of a JSON object literal.
+fn fields(object: Value) -> serde_json::Map<String, Value> {
+    match object {
+        Value::Object(map) => map,
+        _ => unreachable!("called with a JSON object literal"),
+    }
 }
 
 /// Stage 3's checkpoint evals in every log of `run`, by iteration (empty: none logged).

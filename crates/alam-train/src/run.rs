@@ -408,22 +408,23 @@ mod tests {
         }
     }
 
-    /// Adds a validation shuttle's `completed` trials and mean touches to a checkpoint's record.
-    fn with_shuttle(dir: &Path, completed: u64, touches: f64) {
+    /// Sets `fields` in a checkpoint's eval record.
+    fn add_to_record(dir: &Path, fields: Value) {
         let path = dir.join(CHECKPOINT_EVAL);
         let mut record: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
-        record["shuttle_completed"] = completed.into();
-        record["shuttle_mean_touches"] = touches.into();
+        record.as_object_mut().unwrap().extend(fields.as_object().unwrap().clone());
         std::fs::write(path, record.to_string()).unwrap();
+    }
+
+    /// Adds a validation shuttle's `completed` trials and mean touches to a checkpoint's record.
+    fn with_shuttle(dir: &Path, completed: u64, touches: f64) {
+        add_to_record(dir, serde_json::json!({ "shuttle_completed": completed, "shuttle_mean_touches": touches }));
     }
 
     /// Adds a validation stand (per trial: stayed put, foot–goal mean) to a checkpoint's record.
     fn with_stand(dir: &Path, trials: &[(bool, Option<f64>)]) {
-        let path = dir.join(CHECKPOINT_EVAL);
-        let mut record: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
-        record["stand_stayed_put"] = trials.iter().map(|t| t.0).collect::<Vec<_>>().into();
-        record["stand_goal_distance_m"] = serde_json::json!(trials.iter().map(|t| t.1).collect::<Vec<_>>());
-        std::fs::write(path, record.to_string()).unwrap();
+        let (put, d): (Vec<bool>, Vec<Option<f64>>) = trials.iter().copied().unzip();
+        add_to_record(dir, serde_json::json!({ "stand_stayed_put": put, "stand_goal_distance_m": d }));
     }
 
     fn rule(max_fall_share: f64, max_error_m: f64) -> KeepBestRule {
