@@ -56,6 +56,13 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
     },
+    /// Stage 3's checkpoint evals again under the run's config as it reads now (its [deploy]
+    /// section, e.g. after a change there), and keep_best's choice of `final` from them.
+    KeepBest {
+        /// The run folder (its stage 3 finished, with manipulation.keep_best on).
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
+    },
     /// Roll out a policy and summarise what the robot did.
     Play(play::PlayArgs),
     /// Print every reward term of both policies with the weight and σ in force and where each comes from.
@@ -176,6 +183,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args, model, cli.urdf.as_ref()),
         Command::ExportWeights(args) => export::run(args, model),
         Command::Report { run, out } => report(&run, out),
+        Command::KeepBest { run } => train::keep_best(run, model),
         Command::Rewards(args) => rewards::run(args),
         Command::ObsLayout { json } => print_obs_layouts(json),
     });

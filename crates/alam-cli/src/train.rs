@@ -93,44 +93,76 @@ impl Progress for Bars {
     }
     fn checkpoint(&mut self, saved: &SavedCheckpoint) -> Option<Value> {
         let c = self.curve.as_ref()?;
+        c.record(saved, &mut |text| self.println(text))
+    }
+}
+
+impl Curve {
+    /// The curve's settings from a run's config; None where `log.tracking_curve_goals` is 0.
+    fn new(run: PathBuf, model: Arc<RobotModel>, cfg: &TrainConfig) -> Option<Self> {
+        let log = &cfg.log;
+        let (goals, shuttles, stands) =
+            (log.tracking_curve_goals, log.validation_shuttle_trials, log.validation_stand_trials);
+        (goals > 0).then(|| Curve { run, model, task: cfg.deployed_task(), goals, shuttles, stands })
+    }
+
+    /// The checkpoint eval record of stage-3 checkpoint `saved`, its summary line said.
+    fn record(&self, saved: &SavedCheckpoint, say: &mut dyn FnMut(&str)) -> Option<Value> {
         let (loco, adapt) = saved.runs_on?;
         // On the training pool (threads: None), with nominal envs and the task as deployed
         // (the `[deploy]` section, as `alam eval` runs it): the eval draws nothing from
         // training's random streams, so the run trains the same with or without it.
-        let setup = EvalSetup::nominal(c.model.clone(), c.task.clone(), None);
-        let policy = TrainedPolicy::at_checkpoints(&c.run, loco, adapt, saved.dir);
-        let evals = alam_eval::curves::checkpoint_tracking(&setup, &policy, c.goals, c.goals).and_then(|mut record| {
-            let fields = record.as_object_mut().expect("checkpoint_tracking returns an object");
-            if c.shuttles > 0 {
-                fields.extend(alam_eval::curves::checkpoint_shuttle(&setup, &policy, c.shuttles)?);
-            }
-            if c.stands > 0 {
-                fields.extend(alam_eval::curves::checkpoint_stand(&setup, &policy, c.stands)?);
-            }
-            Ok(record)
-        });
+        let setup = EvalSetup::nominal(self.model.clone(), self.task.clone(), None);
+        let policy = TrainedPolicy::at_checkpoints(&self.run, loco, adapt, saved.dir);
+        let evals =
+            alam_eval::curves::checkpoint_tracking(&setup, &policy, self.goals, self.goals).and_then(|mut record| {
+                let fields = record.as_object_mut().expect("checkpoint_tracking returns an object");
+                if self.shuttles > 0 {
+                    fields.extend(alam_eval::curves::checkpoint_shuttle(&setup, &policy, self.shuttles)?);
+                }
+                if self.stands > 0 {
+                    fields.extend(alam_eval::curves::checkpoint_stand(&setup, &policy, self.stands)?);
+                }
+                Ok(record)
+            });
         match evals {
             Ok(record) => {
                 let cm = |k: &str| record[k].as_f64().map_or("–".into(), |v| format!("{:.2} cm", 100.0 * v));
                 let shuttle = alam_train::run::validation_summary(&record);
-                let text = format!(
+                say(&format!(
                     "{} {}: tracking eval of the checkpoint, {} goals: mean {}, median {}, falls {}{shuttle}",
                     saved.stage.name(),
                     saved.iteration,
-                    c.goals,
+                    self.goals,
                     cm("mean_error_m"),
                     cm("median_error_m"),
                     record["falls"]
-                );
-                self.println(&text);
+                ));
                 Some(record)
             }
             Err(e) => {
-                self.println(&format!("warning: checkpoint eval of {}: {e}", saved.dir.display()));
+                say(&format!("warning: checkpoint eval of {}: {e}", saved.dir.display()));
                 None
             }
         }
     }
+}
+
+/// `alam keep-best`: stage 3's checkpoint evals again under the run's config as it reads now
+/// (its `[deploy]` section), and keep_best's choice of `final` from them.
+pub fn keep_best(run: PathBuf, model: RobotModel) -> anyhow::Result<()> {
+    let dir = RunDir::new(run.clone());
+    anyhow::ensure!(dir.exists(), "--run {}: not a run folder (no config.toml)", run.display());
+    let cfg = dir.config()?;
+    let curve = Curve::new(run.clone(), Arc::new(model), &cfg).ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: log.tracking_curve_goals is 0, so there is no checkpoint eval to choose by",
+            dir.config_path().display()
+        )
+    })?;
+    let say = &mut |text: &str| eprintln!("{text}");
+    alam_train::keep_best_again(&dir, &mut |saved| curve.record(saved, say), &mut |t| eprintln!("{t}"))?;
+    Ok(())
 }
 
 pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
@@ -220,17 +252,7 @@ pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
     let opts = TrainOptions { run: run.clone(), threads: a.threads, only, stop };
     eprintln!("training into {} (config: {})", a.out.display(), run.config_path().display());
     let model = Arc::new(model);
-    let log = &cfg.log;
-    let (goals, shuttles, stands) =
-        (log.tracking_curve_goals, log.validation_shuttle_trials, log.validation_stand_trials);
-    let curve = (goals > 0).then(|| Curve {
-        run: a.out.clone(),
-        model: model.clone(),
-        task: cfg.deployed_task(),
-        goals,
-        shuttles,
-        stands,
-    });
+    let curve = Curve::new(a.out.clone(), model.clone(), &cfg);
     let outcome = alam_train::train(model, &cfg, &opts, &mut Bars { bar: None, curve })?;
     match outcome {
         TrainOutcome::Finished => eprintln!("finished: {}", a.out.display()),

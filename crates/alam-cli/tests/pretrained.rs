@@ -25,8 +25,8 @@ fn ok(out: &Output) {
 }
 
 /// Goals of the short tracking eval, and what it must reach. Measured when the run was shipped
-/// (MANIFEST; AMD EPYC, AVX2, release build, the deploy section in force): mean 1.92 cm,
-/// median 1.67 cm, all 16 within 5 cm (the worst 3.40 cm), no fall.
+/// (MANIFEST; AMD EPYC, AVX2, release build, the deploy section in force): mean 1.96 cm,
+/// median 2.04 cm, all 16 within 5 cm (the worst 3.40 cm), no fall.
 /// A goal far off can sit on a knife edge where rounding decides between touching and stopping
 /// at full reach (README, simulator notes), so on another CPU's kernels one goal may fail: the
 /// checks allow that one and nothing more, which a broken load or observation layout (most

@@ -30,6 +30,15 @@ pub struct PathPoint {
     pub yaw: f32,
     /// Manipulation leg (index into FR, FL, RR, RL).
     pub leg: u8,
+    /// The base command in force (v_x, v_y in the base frame, m/s; yaw rate, rad/s).
+    #[serde(default)]
+    pub command: [f32; 3],
+    /// The base's measured velocity, same frame and units as `command`.
+    #[serde(default)]
+    pub velocity: [f32; 3],
+    /// The manipulation foot's distance to the goal, m.
+    #[serde(default)]
+    pub foot_goal_m: f32,
 }
 
 /// One trial: a goal sequence and what happened.
@@ -101,12 +110,21 @@ impl Trials for Touching<'_> {
                 continue;
             }
             let leg = task.manipulation_leg(i);
+            let d = foot_and_distance(task, i).1;
             if (self.record_path)(k) && step.is_multiple_of(PATH_EVERY) {
                 let s = task.sim().state(i);
-                let p = PathPoint { t, x: s.base_position.x, y: s.base_position.y, yaw: s.yaw(), leg: leg as u8 };
-                self.trials[k].path.push(p);
+                let (v, w) = (s.base_lin_vel, s.base_ang_vel);
+                self.trials[k].path.push(PathPoint {
+                    t,
+                    x: s.base_position.x,
+                    y: s.base_position.y,
+                    yaw: s.yaw(),
+                    leg: leg as u8,
+                    command: task.base_command(i),
+                    velocity: [v.x, v.y, w.z],
+                    foot_goal_m: d,
+                });
             }
-            let d = foot_and_distance(task, i).1;
             self.closest[k] = self.closest[k].min(d);
             if d <= self.threshold {
                 self.trials[k].touches.push(Touch { seconds: t, leg: LEG_NAMES[leg].to_string() });

@@ -203,6 +203,10 @@ pub struct DeployConfig {
     /// `task.manipulation_command_limit` as deployed (the planar norm a_cmd is capped at).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub manipulation_command_limit: Option<f32>,
+    /// `task.manipulation_hold_seconds` as deployed (a leg that takes the manipulation role
+    /// keeps its stance this long before a_man moves it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub manipulation_hold_seconds: Option<f32>,
     /// `task.observed_goal_max_distance` as deployed (G_B's horizontal part capped at this many
     /// metres, so a goal beyond the training disc reads like one at its edge).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -212,10 +216,11 @@ pub struct DeployConfig {
 impl DeployConfig {
     /// Each key with its value and the field of `task` it overrides: the one list that
     /// [`TrainConfig::deployed_task`] applies and [`TrainConfig::validate`] checks.
-    fn overrides<'a>(&self, task: &'a mut TaskConfig) -> [(&'static str, Option<f32>, &'a mut f32); 3] {
+    fn overrides<'a>(&self, task: &'a mut TaskConfig) -> [(&'static str, Option<f32>, &'a mut f32); 4] {
         [
             ("manipulation_return_seconds", self.manipulation_return_seconds, &mut task.manipulation_return_seconds),
             ("manipulation_command_limit", self.manipulation_command_limit, &mut task.manipulation_command_limit),
+            ("manipulation_hold_seconds", self.manipulation_hold_seconds, &mut task.manipulation_hold_seconds),
             ("observed_goal_max_distance", self.observed_goal_max_distance, &mut task.observed_goal_max_distance),
         ]
     }
@@ -486,12 +491,13 @@ mod tests {
 
     #[test]
     fn the_deploy_section_changes_the_deployed_task_only() {
-        let text = "[task]\nmanipulation_return_seconds = 0.1\n[deploy]\nmanipulation_return_seconds = 0.5\nmanipulation_command_limit = 1.2\nobserved_goal_max_distance = 2.0\n";
+        let text = "[task]\nmanipulation_return_seconds = 0.1\nmanipulation_hold_seconds = 1.0\n[deploy]\nmanipulation_return_seconds = 0.5\nmanipulation_command_limit = 1.2\nmanipulation_hold_seconds = 0.25\nobserved_goal_max_distance = 2.0\n";
         let cfg = TrainConfig::from_toml(text, "t.toml").unwrap();
         assert_eq!(cfg.task.manipulation_return_seconds, 0.1, "training reads the task's value");
         assert_eq!(cfg.task.manipulation_command_limit, 0.0);
         assert_eq!(cfg.deployed_task().manipulation_return_seconds, 0.5);
         assert_eq!(cfg.deployed_task().manipulation_command_limit, 1.2);
+        assert_eq!((cfg.task.manipulation_hold_seconds, cfg.deployed_task().manipulation_hold_seconds), (1.0, 0.25));
         assert_eq!(cfg.task.observed_goal_max_distance, 0.0);
         assert_eq!(cfg.deployed_task().observed_goal_max_distance, 2.0);
         let again = TrainConfig::from_toml(&cfg.to_toml(), "again.toml").unwrap();

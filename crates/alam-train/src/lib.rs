@@ -13,5 +13,7 @@ pub mod run;
 pub mod trained;
 
 pub use config::{ConfigError, TrainConfig};
-pub use pipeline::{IterationReport, Progress, SavedCheckpoint, TrainError, TrainOptions, TrainOutcome, train};
+pub use pipeline::{
+    IterationReport, Progress, SavedCheckpoint, TrainError, TrainOptions, TrainOutcome, keep_best_again, train,
+};
 pub use run::{RunDir, Stage};

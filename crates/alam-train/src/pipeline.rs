@@ -589,9 +589,14 @@ where
 /// already is the best checkpoint's copy stays, so a run killed before or during the promotion
 /// finishes it when resumed ([`finish_killed_keep_best`]).
 fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainError> {
+    promote_best(stage, run, &mut |text| ctx.say(text))
+}
+
+/// [`keep_best`]'s choice and promotion, saying what it chose through `say`.
+fn promote_best(stage: Stage, run: &RunDir, say: &mut dyn FnMut(&str)) -> Result<(), TrainError> {
     let name = stage.name();
     let Some((best, record)) = run.best_checkpoint(stage, &KEEP_BEST) else {
-        ctx.say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
+        say(&format!("{name}: keep_best: no checkpoint eval was written; final is the last iteration"));
         return Ok(());
     };
     let shuttle = validation_summary(&record);
@@ -608,11 +613,64 @@ fn keep_best(ctx: &mut Context, stage: Stage, run: &RunDir) -> Result<(), TrainE
         run.promote_to_final(stage, &best)?;
     }
     if last.is_dir() {
-        ctx.say(&format!("{name}: keep_best: final is {what}; the last iteration is in {}", last.display()));
+        say(&format!("{name}: keep_best: final is {what}; the last iteration is in {}", last.display()));
     } else {
-        ctx.say(&format!("{name}: keep_best: the last iteration is the best checkpoint, {what}"));
+        say(&format!("{name}: keep_best: the last iteration is the best checkpoint, {what}"));
     }
     Ok(())
+}
+
+/// `keep_best` again on a finished stage 3, with fresh checkpoint evals: for a run whose
+/// `[deploy]` section changed after it trained (the checkpoint evals run the task as deployed).
+/// `evaluate` makes each checkpoint's record as [`Progress::checkpoint`] does in training; once
+/// every checkpoint has one (a failed eval changes nothing), they replace the checkpoints'
+/// [`CHECKPOINT_EVAL`] (train.mcap keeps the records training logged), a final promoted earlier
+/// goes back to being the last iteration, and the best checkpoint becomes `final`.
+pub fn keep_best_again(
+    run: &RunDir,
+    evaluate: &mut dyn FnMut(&SavedCheckpoint) -> Option<Value>,
+    say: &mut dyn FnMut(&str),
+) -> Result<(), TrainError> {
+    let stage = Stage::Manipulation;
+    let cfg = run.config().map_err(|e| TrainError::Missing(e.to_string()))?;
+    if !cfg.manipulation.keep_best {
+        return Err(TrainError::Missing(format!(
+            "{}: manipulation.keep_best is false, so final is the last iteration and there is nothing to choose",
+            run.config_path().display()
+        )));
+    }
+    let (loco, adapt) = (run.require_final(Stage::Locomotion), run.require_final(Stage::Adaptation));
+    let (loco, adapt) = (loco.map_err(TrainError::Missing)?, adapt.map_err(TrainError::Missing)?);
+    let fin = run.require_final(stage).map_err(TrainError::Missing)?;
+    // The last iteration is in last/ where an earlier choice promoted another checkpoint.
+    let last = Some(run.last_checkpoint(stage)).filter(|l| l.is_dir()).unwrap_or(fin);
+    let s = &cfg.manipulation;
+    let mut checkpoints = vec![(s.total_iterations(), last)];
+    let stage_dir = run.stage_dir(stage);
+    let entries = std::fs::read_dir(&stage_dir).map_err(|source| CheckpointError::Io { path: stage_dir, source })?;
+    for e in entries.filter_map(|e| e.ok()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(iteration) = name.strip_prefix("iter_").and_then(|n| n.parse().ok()) {
+            checkpoints.push((iteration, e.path()));
+        }
+    }
+    checkpoints.sort();
+    let mut records = Vec::with_capacity(checkpoints.len());
+    for (iteration, dir) in &checkpoints {
+        let runs_on = Some((loco.as_path(), adapt.as_path()));
+        let saved = SavedCheckpoint { stage, iteration: *iteration, env_steps: iteration * s.batch(), dir, runs_on };
+        let Some(Value::Object(mut record)) = evaluate(&saved) else {
+            return Err(TrainError::Missing(format!("{}: its checkpoint eval failed", dir.display())));
+        };
+        record.insert("iteration".into(), saved.iteration.into());
+        record.insert("env_steps".into(), saved.env_steps.into());
+        records.push(Value::Object(record));
+    }
+    for ((_, dir), record) in checkpoints.iter().zip(&records) {
+        write_json(&dir.join(CHECKPOINT_EVAL), record)?;
+    }
+    run.unpromote_final(stage)?;
+    promote_best(stage, run, say)
 }
 
 /// Stage 3 found finished on resume: where `keep_best` is on (stage 3's only) and the run was

@@ -331,6 +331,17 @@ impl RunDir {
         copy_checkpoint(best, &fin)
     }
 
+    /// Undoes [`Self::promote_to_final`]: the last iteration (in `last`, where a promotion put
+    /// it) becomes the stage's final again and `last` goes.
+    pub fn unpromote_final(&self, stage: Stage) -> Result<(), CheckpointError> {
+        let (last, fin) = (self.last_checkpoint(stage), self.final_checkpoint(stage));
+        if !last.is_dir() {
+            return Ok(());
+        }
+        copy_checkpoint(&last, &fin)?;
+        std::fs::remove_dir_all(&last).map_err(|source| CheckpointError::Io { path: last, source })
+    }
+
     /// Checks the folder holds the final checkpoints every stage before `stage` leaves.
     pub fn require_earlier(&self, stage: Stage) -> Result<(), String> {
         stage.earlier().iter().try_for_each(|&s| self.require_final(s).map(drop))

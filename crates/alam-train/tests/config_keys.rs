@@ -124,6 +124,7 @@ const RULES: &[(&str, Rule)] = &[
     ("log.validation_stand_trials", Any),
     ("deploy.manipulation_return_seconds", NonNegative),
     ("deploy.manipulation_command_limit", NonNegative),
+    ("deploy.manipulation_hold_seconds", NonNegative),
     ("deploy.observed_goal_max_distance", NonNegative),
 ];
 
