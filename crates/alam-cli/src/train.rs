@@ -160,8 +160,10 @@ pub fn keep_best(run: PathBuf, model: RobotModel) -> anyhow::Result<()> {
             dir.config_path().display()
         )
     })?;
-    let say = &mut |text: &str| eprintln!("{text}");
-    alam_train::keep_best_again(&dir, &mut |saved| curve.record(saved, say), &mut |t| eprintln!("{t}"))?;
+    fn say(text: &str) {
+        eprintln!("{text}");
+    }
+    alam_train::keep_best_again(&dir, &mut |saved| curve.record(saved, &mut say), &mut say)?;
     Ok(())
 }
 

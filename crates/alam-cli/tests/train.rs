@@ -193,6 +193,27 @@ fn smoke_trains_all_three_stages_and_logs_them() {
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && stderr.starts_with("error:") && stderr.contains("--goal"), "{stderr}");
     assert_clean_error(&alam(&["export-weights", "--run", "/nonexistent/run"]), "not a run folder");
+
+    // keep-best: refused where the run has no keep_best; with it, the checkpoint evals again
+    // (the same record training logged, the deploy section unchanged) and final chosen.
+    assert_clean_error(&alam(&["keep-best", "--run", run]), "manipulation.keep_best is false");
+    assert_clean_error(&alam(&["keep-best", "--run", "/nonexistent/run"]), "not a run folder");
+    let config = out_dir.join("config.toml");
+    let text = std::fs::read_to_string(&config).unwrap();
+    let (head, stage3) = text.split_at(text.find("[manipulation]\n").unwrap());
+    std::fs::write(&config, format!("{head}{}", stage3.replacen("keep_best = false", "keep_best = true", 1))).unwrap();
+    let out = alam(&["keep-best", "--run", run]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("manipulation: keep_best: "), "{out:?}");
+    let record = |dir: &str| -> serde_json::Value {
+        serde_json::from_slice(
+            &std::fs::read(out_dir.join("manipulation").join(dir).join("checkpoint_eval.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    assert_eq!(record("iter_000002"), evals[0], "iteration 2 evaluated again as in training");
+    let last = if out_dir.join("manipulation/last").is_dir() { "last" } else { "final" };
+    assert_eq!(record(last), evals[1], "the last iteration evaluated again as in training");
 }
 
 /// Spawns `alam args`, waits for a stderr line starting with `ready` (None: 3 s), sends

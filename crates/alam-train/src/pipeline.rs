@@ -47,6 +47,9 @@ pub enum TrainError {
     /// The config asks for something this machine cannot do.
     #[error("{0}")]
     Unsupported(String),
+    /// The run folder cannot do what was asked of it (`keep_best_again`).
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// How to run.
@@ -632,9 +635,9 @@ pub fn keep_best_again(
     say: &mut dyn FnMut(&str),
 ) -> Result<(), TrainError> {
     let stage = Stage::Manipulation;
-    let cfg = run.config().map_err(|e| TrainError::Missing(e.to_string()))?;
+    let cfg = run.config().map_err(|e| TrainError::Refused(e.to_string()))?;
     if !cfg.manipulation.keep_best {
-        return Err(TrainError::Missing(format!(
+        return Err(TrainError::Refused(format!(
             "{}: manipulation.keep_best is false, so final is the last iteration and there is nothing to choose",
             run.config_path().display()
         )));
@@ -660,7 +663,7 @@ pub fn keep_best_again(
         let runs_on = Some((loco.as_path(), adapt.as_path()));
         let saved = SavedCheckpoint { stage, iteration: *iteration, env_steps: iteration * s.batch(), dir, runs_on };
         let Some(Value::Object(mut record)) = evaluate(&saved) else {
-            return Err(TrainError::Missing(format!("{}: its checkpoint eval failed", dir.display())));
+            return Err(TrainError::Refused(format!("{}: its checkpoint eval failed", dir.display())));
         };
         record.insert("iteration".into(), saved.iteration.into());
         record.insert("env_steps".into(), saved.env_steps.into());
