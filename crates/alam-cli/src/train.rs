@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 use alam_eval::{EvalSetup, TrainedPolicy};
 use alam_robot::RobotModel;
@@ -163,8 +164,16 @@ pub fn keep_best(run: PathBuf, model: RobotModel) -> anyhow::Result<()> {
     fn say(text: &str) {
         eprintln!("{text}");
     }
-    alam_train::keep_best_again(&dir, &mut |saved| curve.record(saved, &mut say), &mut say)?;
-    Ok(())
+    // Nothing is written before every checkpoint has its record: a Ctrl-C leaves the run as it was.
+    let stop = crate::stop_on_ctrl_c("finishing this checkpoint's eval, then stopping; the run stays as it was")?;
+    let mut evaluate =
+        |saved: &SavedCheckpoint| (!stop.load(Ordering::SeqCst)).then(|| curve.record(saved, &mut say))?;
+    match alam_train::keep_best_again(&dir, &mut evaluate, &mut say) {
+        Err(_) if stop.load(Ordering::SeqCst) => {
+            anyhow::bail!("interrupted (Ctrl-C): nothing in {} changed", run.display())
+        }
+        chosen => Ok(chosen?),
+    }
 }
 
 pub fn run(a: TrainArgs, model: RobotModel) -> anyhow::Result<()> {
