@@ -648,16 +648,8 @@ pub fn keep_best_again(
     // The last iteration is in last/ where an earlier choice promoted another checkpoint.
     let last = Some(run.last_checkpoint(stage)).filter(|l| l.is_dir()).unwrap_or(fin);
     let s = &cfg.manipulation;
-    let mut checkpoints = vec![(s.total_iterations(), last)];
-    let stage_dir = run.stage_dir(stage);
-    let entries = std::fs::read_dir(&stage_dir).map_err(|source| CheckpointError::Io { path: stage_dir, source })?;
-    for e in entries.filter_map(|e| e.ok()) {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if let Some(iteration) = name.strip_prefix("iter_").and_then(|n| n.parse().ok()) {
-            checkpoints.push((iteration, e.path()));
-        }
-    }
-    checkpoints.sort();
+    let mut checkpoints = run.periodic_checkpoints(stage);
+    checkpoints.push((s.total_iterations(), last));
     let mut records = Vec::with_capacity(checkpoints.len());
     for (iteration, dir) in &checkpoints {
         let runs_on = Some((loco.as_path(), adapt.as_path()));

@@ -189,17 +189,24 @@ impl RunDir {
         self.final_checkpoint(stage).is_dir()
     }
 
-    /// The newest periodic checkpoint of a stage and its iteration.
-    pub fn latest_checkpoint(&self, stage: Stage) -> Option<(u64, PathBuf)> {
-        let entries = std::fs::read_dir(self.stage_dir(stage)).ok()?;
-        entries
+    /// The periodic checkpoints of a stage (`iter_NNNNNN`) with their iterations, oldest first.
+    pub fn periodic_checkpoints(&self, stage: Stage) -> Vec<(u64, PathBuf)> {
+        let Ok(entries) = std::fs::read_dir(self.stage_dir(stage)) else { return Vec::new() };
+        let mut found: Vec<(u64, PathBuf)> = entries
             .filter_map(|e| e.ok())
             .filter_map(|e| {
                 let name = e.file_name().into_string().ok()?;
                 let it = name.strip_prefix("iter_")?.parse::<u64>().ok()?;
                 e.path().is_dir().then(|| (it, e.path()))
             })
-            .max_by_key(|(it, _)| *it)
+            .collect();
+        found.sort();
+        found
+    }
+
+    /// The newest periodic checkpoint of a stage and its iteration.
+    pub fn latest_checkpoint(&self, stage: Stage) -> Option<(u64, PathBuf)> {
+        self.periodic_checkpoints(stage).pop()
     }
 
     /// Removes the env state of every checkpoint of `stage` but `keep` (a resume reads only
